@@ -1,0 +1,98 @@
+"""File helpers shared by readers and writers: validated CSV tables and atomic output."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import FormatError, MissingFileError
+
+
+def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFrame:
+    """Read a delimited text table and check that ``required`` columns exist, are
+    numeric and hold no NaN.  Errors name the file, the column and the row."""
+    if not path.is_file():
+        raise MissingFileError("file not found", path)
+    try:
+        df = pd.read_csv(path, sep=sep, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise FormatError(f"cannot parse table ({exc.__class__.__name__})", path) from None
+    df.columns = [str(c).strip() for c in df.columns]
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        found = ", ".join(df.columns[:12]) or "none"
+        raise FormatError(f"missing column(s) {', '.join(missing)} (found: {found})", path)
+    for col in required:
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = values.isna() & df[col].notna()
+        if bad.any():
+            row = int(np.argmax(bad.to_numpy()))
+            raise FormatError(f"column {col!r} is not numeric in data row {row + 1}", path)
+        df[col] = values
+    return df
+
+
+def check_finite(df: pd.DataFrame, columns: Sequence[str], path: Path) -> None:
+    for col in columns:
+        bad = ~np.isfinite(df[col].to_numpy(dtype=np.float64))
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise FormatError(f"column {col!r} has a missing or NaN value in data row {row + 1}",
+                              path)
+
+
+def check_order(values: np.ndarray, path: Path, what: str, strict: bool) -> None:
+    d = np.diff(values)
+    bad = d <= 0 if strict else d < 0
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise FormatError(f"{what} out of order at data row {i + 2} "
+                          f"({values[i + 1]!r} after {values[i]!r})", path)
+
+
+@contextlib.contextmanager
+def atomic_file(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it into place on success."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: Path, replace: bool = True) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; move it into place on success.
+
+    On any exception (Ctrl-C included) the temporary folder is removed and an existing
+    ``path`` is left untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o755)
+        if path.exists() and replace:
+            old = path.with_name(f".{path.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            path.rename(old)
+            tmp.rename(path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,216 @@
+"""The recording model: scene video, frame times, gaze samples, camera, metadata.
+
+Times are float64 seconds on one clock (the device's; the epoch is arbitrary).
+Gaze positions are raw scene-video pixels, origin top-left, OpenCV pixel centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .camera import CameraModel
+
+__all__ = ["Gaze", "Recording", "Problem", "describe", "LOW_CONFIDENCE"]
+
+LOW_CONFIDENCE = 0.6
+"""Confidence below which a sample counts as unreliable (Pupil Labs' guidance)."""
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Gaze:
+    """Gaze samples.
+
+    Attributes
+    ----------
+    timestamps : ndarray of shape (N,), seconds, non-decreasing
+    xy : ndarray of shape (N, 2), raw scene pixels; NaN only where confidence is 0
+    confidence : ndarray of shape (N,), 0..1
+    """
+
+    timestamps: Array
+    xy: Array
+    confidence: Array
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.timestamps, dtype=np.float64).ravel()
+        xy = np.asarray(self.xy, dtype=np.float64).reshape(-1, 2)
+        c = np.asarray(self.confidence, dtype=np.float64).ravel()
+        object.__setattr__(self, "timestamps", t)
+        object.__setattr__(self, "xy", xy)
+        object.__setattr__(self, "confidence", c)
+        if not (len(t) == len(xy) == len(c)):
+            raise ValueError("gaze timestamps, positions and confidence differ in length")
+        if not np.all(np.isfinite(t)):
+            raise ValueError("gaze timestamps must be finite")
+        if np.any(np.diff(t) < 0):
+            raise ValueError("gaze timestamps must be in order")
+        if np.any(~np.isfinite(xy).all(axis=1) & (c > 0)):
+            raise ValueError("gaze positions may be NaN only where confidence is 0")
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+    @classmethod
+    def from_arrays(cls, t: Any, x: Any, y: Any, confidence: Any = None) -> Gaze:
+        t = np.asarray(t, dtype=np.float64)
+        conf = np.ones(len(t)) if confidence is None else confidence
+        return cls(t, np.column_stack([x, y]), conf)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recording, as every reader produces it.
+
+    Attributes
+    ----------
+    video_path : the scene video
+    frame_times : ndarray of shape (F,), seconds, strictly increasing, one per frame
+    gaze : the gaze samples
+    camera : the scene camera model (its size is the video's)
+    metadata : device, source format and anything else worth keeping
+    """
+
+    video_path: Path
+    frame_times: Array
+    gaze: Gaze
+    camera: CameraModel
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        ft = np.asarray(self.frame_times, dtype=np.float64).ravel()
+        object.__setattr__(self, "frame_times", ft)
+        object.__setattr__(self, "video_path", Path(self.video_path))
+        if len(ft) == 0:
+            raise ValueError("a recording needs at least one frame")
+        if not np.all(np.isfinite(ft)) or np.any(np.diff(ft) <= 0):
+            raise ValueError("frame times must be finite and strictly increasing")
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.frame_times)
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame plus one frame interval."""
+        return float(self.frame_times[-1] - self.frame_times[0] + self.frame_interval)
+
+    @property
+    def frame_interval(self) -> float:
+        return float(np.median(np.diff(self.frame_times))) if self.frame_count > 1 else 0.0
+
+    @property
+    def frame_rate(self) -> float:
+        return 1.0 / self.frame_interval if self.frame_interval > 0 else 0.0
+
+    @property
+    def gaze_rate(self) -> float:
+        dt = np.diff(self.gaze.timestamps)
+        dt = dt[dt > 0]
+        return 1.0 / float(np.median(dt)) if dt.size else 0.0
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.camera.width, self.camera.height
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Something about a recording worth telling the user."""
+
+    kind: str
+    message: str
+
+
+def _gaps(times: Array, factor: float = 3.0) -> list[tuple[float, float]]:
+    """(start, length) of intervals longer than ``factor`` times the median step."""
+    if len(times) < 3:
+        return []
+    dt = np.diff(times)
+    step = float(np.median(dt))
+    idx = np.nonzero(dt > factor * step)[0]
+    return [(float(times[i]), float(dt[i])) for i in idx]
+
+
+def _gap_problems(rec: Recording) -> list[Problem]:
+    out = []
+    t0 = rec.frame_times[0]
+    for what, times in (("frame", rec.frame_times), ("gaze", rec.gaze.timestamps)):
+        gaps = _gaps(times)
+        if gaps:
+            longest = max(gaps, key=lambda g: g[1])
+            out.append(Problem(f"{what}_gaps",
+                               f"{len(gaps)} gap(s) in {what} times; longest {longest[1]:.3f} s "
+                               f"at {longest[0] - t0:.3f} s"))
+    return out
+
+
+def _coverage_problems(rec: Recording) -> list[Problem]:
+    out = []
+    g = rec.gaze
+    if len(g) == 0:
+        return [Problem("no_gaze", "the recording has no gaze samples")]
+    w, h = rec.size
+    x, y = g.xy[:, 0], g.xy[:, 1]
+    valid = np.isfinite(x) & np.isfinite(y)
+    outside = valid & ((x < -0.5) | (x > w - 0.5) | (y < -0.5) | (y > h - 0.5))
+    if outside.any():
+        out.append(Problem("gaze_outside_frame",
+                           f"{outside.mean():.1%} of gaze samples lie outside the {w}x{h} frame"))
+    before = g.timestamps < rec.frame_times[0]
+    after = g.timestamps > rec.frame_times[-1] + rec.frame_interval
+    if before.any() or after.any():
+        out.append(Problem("gaze_outside_video",
+                           f"{before.sum()} gaze sample(s) before the first frame and "
+                           f"{after.sum()} after the last"))
+    return out
+
+
+def _video_problems(rec: Recording) -> list[Problem]:
+    out = []
+    meta = rec.metadata
+    n_video = meta.get("video_frame_count")
+    if n_video is not None and n_video != rec.frame_count:
+        out.append(Problem("frame_count_mismatch",
+                           f"the video has {n_video} frames but {rec.frame_count} timestamps"))
+    pts_duration = meta.get("video_duration")
+    if pts_duration is not None:
+        drift = abs(pts_duration - rec.duration)
+        if drift > max(rec.frame_interval, 0.01):
+            out.append(Problem("timestamp_drift",
+                               f"video presentation times span {pts_duration:.3f} s but the "
+                               f"timestamps span {rec.duration:.3f} s ({drift:.3f} s apart)"))
+    if meta.get("camera_scaled_from"):
+        out.append(Problem("camera_scaled",
+                           f"camera intrinsics scaled from {meta['camera_scaled_from']} to "
+                           f"{rec.camera.width}x{rec.camera.height}"))
+    if rec.camera.model == "none":
+        out.append(Problem("no_camera_model", "no camera model: raw pixels treated as undistorted"))
+    return out
+
+
+def describe(rec: Recording) -> tuple[dict[str, Any], list[Problem]]:
+    """Summary figures and every problem found in a recording."""
+    g = rec.gaze
+    low = float(np.mean(g.confidence < LOW_CONFIDENCE)) if len(g) else 0.0
+    summary = {
+        "video": str(rec.video_path),
+        "size": f"{rec.camera.width}x{rec.camera.height}",
+        "duration_s": rec.duration,
+        "frames": rec.frame_count,
+        "frame_rate_hz": rec.frame_rate,
+        "gaze_samples": len(g),
+        "gaze_rate_hz": rec.gaze_rate,
+        "low_confidence_share": low,
+        "camera_model": rec.camera.model,
+        "device": rec.metadata.get("device", "unknown"),
+        "format": rec.metadata.get("format", "unknown"),
+    }
+    problems = _gap_problems(rec) + _coverage_problems(rec) + _video_problems(rec)
+    return summary, problems

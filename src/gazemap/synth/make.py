@@ -1,0 +1,323 @@
+"""Render a synthetic recording and its truth (see :mod:`gazemap.synth`)."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from .._io import atomic_dir
+from ..camera import THESIS_CAMERA, CameraModel
+from ..errors import ConfigError
+from ..readers.native import write_native
+from ..recording import Gaze, Recording
+from ..video import VideoWriter
+from . import SynthOptions
+from .motion import Trajectory
+from .render import NONE, PAINTING, PERSON, Renderer, painting_uv, trace
+from .scenes import SCENES, Scene, build_scene
+from .world import Array, Room
+
+SURFACES = {0: "wall", 1: "wall", 2: "wall", 3: "wall", 4: "floor", 5: "ceiling"}
+
+
+def _check(opt: SynthOptions) -> None:
+    if opt.scene not in SCENES:
+        raise ConfigError(f"unknown scene {opt.scene!r} (known: {', '.join(SCENES)})")
+    if opt.width < 64 or opt.height < 36 or opt.width % 2 or opt.height % 2:
+        raise ConfigError("size must be at least 64x36 with even width and height")
+    if opt.seconds is not None and not 0.2 <= opt.seconds <= 3600:
+        raise ConfigError("seconds must be between 0.2 and 3600")
+    if opt.gaze_rate < opt.fps:
+        raise ConfigError("the gaze rate must be at least the frame rate")
+
+
+def make_recording(out: Path, opt: SynthOptions,
+                   progress: Callable[[int, int], None] | None = None) -> Path:
+    _check(opt)
+    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    scene, seconds = build_scene(opt.scene, opt.seconds, opt.seed)
+    traj = Trajectory(scene.plan, scene.path, seconds, opt.seed)
+    rng = np.random.default_rng(opt.seed + 7919)
+    n_frames = max(2, int(round(seconds * opt.fps)))
+    frame_rel = np.arange(n_frames) / opt.fps + np.r_[0, rng.uniform(-1e-3, 1e-3, n_frames - 1)]
+    gaze_rel = np.arange(0.0, n_frames / opt.fps, 1.0 / opt.gaze_rate)
+    gaze_rel = gaze_rel + rng.uniform(-2e-4, 2e-4, len(gaze_rel)) + 0.5 / opt.gaze_rate
+    with atomic_dir(out) as tmp:
+        (tmp / "truth").mkdir()
+        (tmp / "references").mkdir()
+        frames_truth, id_area = _render_video(tmp / "scene.mp4", opt, seconds, frame_rel,
+                                              progress)
+        gaze, gaze_truth = _make_gaze(scene.room, camera, traj, gaze_rel, opt, rng)
+        t0 = opt.start_time
+        rec = Recording(tmp / "scene.mp4", frame_rel + t0,
+                        Gaze(gaze.timestamps + t0, gaze.xy, gaze.confidence), camera)
+        write_native(rec, tmp)
+        gaze_truth.insert(0, "timestamp", gaze_rel + t0)
+        gaze_truth.to_csv(tmp / "truth" / "gaze.csv", index=False, float_format="%.9f")
+        frames_truth["area_px"] = id_area
+        frames_truth.insert(1, "timestamp", frame_rel[frames_truth["frame"]] + t0)
+        frames_truth.to_csv(tmp / "truth" / "frames.csv", index=False, float_format="%.6f")
+        _poses(traj, frame_rel, gaze_rel, t0).to_csv(tmp / "truth" / "poses.csv", index=False,
+                                                       float_format="%.9f")
+        _write_keyframe(tmp / "truth" / "keyframe_aois.json", scene.room, camera, traj,
+                        frame_rel, frames_truth)
+        for p in scene.room.paintings:
+            cv2.imwrite(str(tmp / "references" / f"{p.name}.png"), p.image)
+        _write_json(tmp / "truth" / "scene.json", _scene_dict(scene, opt, seconds))
+        _write_json(tmp / "meta.json", {"device": "gazemap synth", "source_format": "synthetic",
+                                        "scene": opt.scene, "seed": opt.seed})
+    return out
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+# ------------------------------------------------------------------------ frames
+_STATE: dict[str, Any] = {}
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _setup(opt: SynthOptions, seconds: float) -> None:
+    """Build the scene, trajectory and renderer of ``opt`` in this process."""
+    cv2.setNumThreads(1 if _STATE.get("worker") else cv2.getNumThreads())
+    scene, _ = build_scene(opt.scene, seconds, opt.seed)
+    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    _STATE.update(renderer=Renderer(scene.room, camera, opt.seed), scene=scene, camera=camera,
+                  traj=Trajectory(scene.plan, scene.path, seconds, opt.seed), opt=opt,
+                  phases=np.random.default_rng([opt.seed, 1]).uniform(0, 2 * np.pi, 2))
+
+
+def _init_worker(opt: SynthOptions, seconds: float) -> None:
+    _STATE["worker"] = True
+    _setup(opt, seconds)
+
+
+def _render_video(path: Path, opt: SynthOptions, seconds: float, frame_rel: Array,
+                  progress: Callable[[int, int], None] | None) -> tuple[pd.DataFrame, list[int]]:
+    """Render and encode every frame.  Large clips are rendered by two worker processes
+    that rebuild the same scene from the options (results do not depend on it)."""
+    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    pixels = camera.width * camera.height * len(frame_rel)
+    workers = min(2, os.cpu_count() or 1) if pixels > 3e7 else 1
+    jobs = list(enumerate(frame_rel))
+    pool = None
+    if workers > 1:
+        ctx = multiprocessing.get_context("spawn")
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})
+        try:
+            pool = ctx.Pool(workers, _init_worker, (opt, seconds))
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    else:
+        _setup(opt, seconds)
+    rows: list[dict[str, Any]] = []
+    areas: list[int] = []
+    try:
+        results = pool.imap(_frame, jobs, chunksize=2) if pool else map(_frame, jobs)
+        with VideoWriter(path, camera.width, camera.height, opt.fps, crf=opt.crf) as writer:
+            for i, (img, vis, area) in enumerate(results):
+                writer.write(img, float(frame_rel[i]))
+                rows.extend(vis)
+                areas.extend(area)
+                if progress is not None:
+                    progress(i + 1, len(frame_rel))
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        _STATE.clear()
+    return pd.DataFrame(rows), areas
+
+
+def _frame(job: tuple[int, float]) -> tuple[np.ndarray, list[dict[str, Any]], list[int]]:
+    i, t = job
+    renderer, scene, camera, traj, opt = (_STATE[k] for k in
+                                          ("renderer", "scene", "camera", "traj", "opt"))
+    rng = np.random.default_rng([opt.seed, i])
+    blur_px = float(traj.angular_speed(np.array([t]))[0]) * opt.exposure * camera.camera_matrix[0, 0]
+    n_sub = int(np.clip(np.ceil(blur_px / 5.0), 1, 9)) | 1
+    times = t + np.linspace(-opt.exposure / 2, opt.exposure / 2, n_sub) if n_sub > 1 else np.array([t])
+    pos, rot = traj.pose(times)
+    acc = np.zeros((camera.height, camera.width, 3), np.float32)
+    ids = np.zeros((camera.height, camera.width), np.int32)
+    for j, ts in enumerate(times):
+        img, sid = renderer.render(pos[j], rot[j], float(ts))
+        acc += img
+        if j == n_sub // 2:
+            ids = sid
+    img = _effects(acc / n_sub, float(t), scene, opt, rng, _STATE["phases"])
+    p0, r0 = traj.pose(np.array([t]))
+    vis = _visibility(scene.room, camera, p0[0], r0[0], float(t), i)
+    area = [int(np.count_nonzero(ids == PAINTING + k)) for k in range(len(scene.room.paintings))]
+    return img, vis, area
+
+
+def _effects(img: np.ndarray, t: float, scene: Scene, opt: SynthOptions,
+             rng: np.random.Generator, phases: np.ndarray) -> np.ndarray:
+    """Exposure drift, camera flashes (rolling shutter), lens blur, sensor noise."""
+    drift = scene.exposure_drift
+    gain = 1 + drift * (0.7 * np.sin(2 * np.pi * t / 17 + phases[0])
+                        + 0.3 * np.sin(2 * np.pi * t / 5.3 + phases[1]))
+    img = img * gain
+    for tf in scene.flashes:
+        if abs(t - tf) < 0.5 / opt.fps:
+            h = img.shape[0]
+            r0 = int(h * rng.uniform(0.0, 0.5))
+            band = np.zeros((h, 1, 1), np.float32)
+            band[r0: r0 + int(h * rng.uniform(0.4, 0.9))] = float(rng.uniform(0.5, 0.85))
+            img = img + (255 - img) * band
+    sigma = 0.5 * opt.width / 1280
+    if sigma > 0.3:
+        img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), sigma)
+    img = img + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(scene.noise_sigma)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _visibility(room: Room, camera: CameraModel, pos: Array, rot: Array, t: float,
+                frame: int, n: int = 12) -> list[dict[str, Any]]:
+    """Share of each painting in view and unoccluded, from a grid of its points."""
+    g = (np.arange(n) + 0.5) / n
+    uu, vv = np.meshgrid(g, g)
+    out = []
+    for k, p in enumerate(room.paintings):
+        face = room.faces[p.wall]
+        pts = face.point(p.s0 + uu.ravel() * p.width, p.t0 + vv.ravel() * p.height)
+        raw = camera.raw_from_rays((pts - pos) @ rot)
+        in_view = _inside(raw, camera)
+        dirs = (pts - pos) / np.linalg.norm(pts - pos, axis=1, keepdims=True)
+        seen = trace(room, pos, dirs, t).surface == PAINTING + k
+        out.append({"frame": frame, "reference": p.name, "in_view_fraction": in_view.mean(),
+                    "visible_fraction": (in_view & seen).mean()})
+    return out
+
+
+def _inside(raw: Array, camera: CameraModel) -> np.ndarray:
+    ok = np.isfinite(raw).all(axis=1)
+    x, y = np.where(ok, raw[:, 0], -1e9), np.where(ok, raw[:, 1], -1e9)
+    return ok & (x >= -0.5) & (x <= camera.width - 0.5) & (y >= -0.5) & (y <= camera.height - 0.5)
+
+
+# ------------------------------------------------------------------------ gaze
+def _make_gaze(room: Room, camera: CameraModel, traj: Trajectory, t: Array, opt: SynthOptions,
+               rng: np.random.Generator) -> tuple[Gaze, pd.DataFrame]:
+    pos, rot = traj.pose(t)
+    d_world = traj.gaze_world(t)
+    d_cam = np.einsum("nji,nj->ni", rot, d_world)
+    eye_deg = np.degrees(np.arccos(np.clip(d_cam[:, 2], -1, 1)))
+    noisy = d_cam + rng.normal(0, np.radians(opt.gaze_noise_deg), d_cam.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    xy = camera.raw_from_rays(noisy)
+    conf = rng.uniform(0.8, 1.0, len(t))
+    low = rng.random(len(t)) < opt.low_confidence_share
+    for start in np.arange(rng.uniform(1, 3), t[-1], 4.0):  # blinks of ~120 ms
+        low |= (t >= start) & (t < start + 0.12)
+    conf[low] = rng.uniform(0.0, 0.5, low.sum())
+    xy[low] += rng.normal(0, 0.08 * camera.width, (low.sum(), 2))
+    truth = _gaze_truth(room, camera, pos, rot, xy, t)
+    truth["eye_in_head_deg"] = eye_deg
+    return Gaze(t, np.nan_to_num(xy, nan=-1.0), conf), truth
+
+
+def _gaze_truth(room: Room, camera: CameraModel, pos: Array, rot: Array, xy: Array,
+                t: Array) -> pd.DataFrame:
+    """What the observed gaze ray of every sample lands on."""
+    rays = camera.rays_from_raw(np.nan_to_num(xy, nan=-1e6))
+    ok = np.isfinite(rays).all(axis=1) & _inside(np.nan_to_num(xy, nan=-1e6), camera)
+    dirs = np.einsum("nij,nj->ni", rot, np.where(ok[:, None], rays, [0.0, 0.0, 1.0]))
+    surface = np.full(len(t), NONE, np.int32)
+    hidden = np.full(len(t), -1, np.int32)
+    idx, u, v = np.full(len(t), -1, np.int32), np.full(len(t), np.nan), np.full(len(t), np.nan)
+    bare = Room(room.width, room.depth, room.height, room.paintings, ())
+    for i in np.nonzero(ok)[0]:
+        hits = trace(room, pos[i], dirs[i: i + 1], float(t[i]))
+        surface[i] = hits.surface[0]
+        k, uu, vv = painting_uv(room, hits)
+        idx[i], u[i], v[i] = k[0], uu[0], vv[0]
+        if surface[i] >= PERSON and room.people:
+            hidden[i] = painting_uv(bare, trace(bare, pos[i], dirs[i: i + 1], float(t[i])))[0][0]
+    names = np.array([p.name for p in room.paintings] + [""], dtype=object)
+    ref_w = np.array([p.image.shape[1] for p in room.paintings] + [1], dtype=np.float64)
+    ref_h = np.array([p.image.shape[0] for p in room.paintings] + [1], dtype=np.float64)
+    return pd.DataFrame({
+        "aoi": names[idx], "aoi_x": u, "aoi_y": v,
+        "ref_x": u * ref_w[idx] - 0.5, "ref_y": v * ref_h[idx] - 0.5,
+        "surface": [_surface_name(s) for s in surface], "hidden_aoi": names[hidden],
+    })
+
+
+def _surface_name(s: int) -> str:
+    if s >= PERSON:
+        return "person"
+    if s >= PAINTING:
+        return "painting"
+    return SURFACES.get(int(s), "none")
+
+
+# ------------------------------------------------------------------------ the rest
+def _poses(traj: Trajectory, frame_rel: Array, gaze_rel: Array, t0: float) -> pd.DataFrame:
+    parts = []
+    for kind, t in (("frame", frame_rel), ("gaze", gaze_rel)):
+        pos, rot = traj.pose(t)
+        df = pd.DataFrame({"timestamp": t + t0, "kind": kind, "x": pos[:, 0], "y": pos[:, 1],
+                           "z": pos[:, 2]})
+        for i in range(3):
+            for j in range(3):
+                df[f"r{i}{j}"] = rot[:, i, j]
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True)
+
+
+def _write_keyframe(path: Path, room: Room, camera: CameraModel, traj: Trajectory,
+                    frame_rel: Array, frames: pd.DataFrame) -> None:
+    """The calmest frame showing the most paintings whole, with their corners."""
+    whole = frames[frames["visible_fraction"] >= 1.0].groupby("frame").size()
+    speed = traj.angular_speed(frame_rel)
+    if whole.empty:
+        _write_json(path, {"keyframe": None, "aois": []})
+        return
+    score = whole.to_numpy() * 10.0 - np.degrees(speed[whole.index.to_numpy()]) / 10.0
+    key = int(whole.index[int(np.argmax(score))])
+    pos, rot = traj.pose(frame_rel[key: key + 1])
+    aois = []
+    for p in room.paintings:
+        row = frames[(frames["frame"] == key) & (frames["reference"] == p.name)]
+        if row.empty or float(row["visible_fraction"].iloc[0]) < 1.0:
+            continue
+        corners = camera.raw_from_rays((room.painting_corners(p) - pos[0]) @ rot[0])
+        aois.append({"name": p.name, "corners": corners.round(4).tolist()})
+    _write_json(path, {"keyframe": key, "aois": aois})
+
+
+def _scene_dict(scene: Scene, opt: SynthOptions, seconds: float) -> dict[str, Any]:
+    room = scene.room
+    return {
+        "scene": scene.name, "seed": opt.seed, "seconds": seconds,
+        "size": [opt.width, opt.height], "fps": opt.fps, "gaze_rate": opt.gaze_rate,
+        "start_time": opt.start_time,
+        "room": {"width": room.width, "depth": room.depth, "height": room.height},
+        "paintings": [{"name": p.name, "wall": p.wall, "width_m": p.width, "height_m": p.height,
+                       "reference_size": [p.image.shape[1], p.image.shape[0]],
+                       "corners_world": room.painting_corners(p).tolist()}
+                      for p in room.paintings],
+        "people": [{"start": q.start.tolist(), "direction": q.direction.tolist(),
+                    "speed": q.speed, "t_start": q.t_start + opt.start_time,
+                    "t_end": q.t_end + opt.start_time} for q in room.people],
+        "flashes": [f + opt.start_time for f in scene.flashes],
+        "dwells": [{"target": None if d.target is None else room.paintings[d.target].name,
+                    "start": d.start + opt.start_time, "end": d.end + opt.start_time,
+                    "fixations": len(d.fixations)} for d in scene.plan],
+    }

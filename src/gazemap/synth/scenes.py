@@ -1,0 +1,254 @@
+"""The synthetic scenes: rooms, viewing plans and conditions.
+
+=========  ==============================================================================
+calm       a viewer standing in a gallery looks at five paintings in turn, slow turns
+fast       fast head turns (up to 300 deg/s) with motion blur, camera flashes, turning
+           away to the floor and a bare wall, a dark low-texture painting
+crowd      a calm viewer while people keep walking between them and the paintings
+walk       a walk of >= 60 s along a 24 m wall with eight paintings seen obliquely,
+           one of them low in contrast
+=========  ==============================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cache
+
+import cv2
+import numpy as np
+
+from .motion import Dwell, Fixation, Path, min_jerk, yaw_pitch
+from .world import Array, Image, Painting, Person, Room, person_texture
+
+__all__ = ["Scene", "SCENES", "build_scene", "scene_names"]
+
+
+@dataclass
+class Scene:
+    name: str
+    room: Room
+    plan: list[Dwell]
+    path: Path
+    flashes: list[float] = field(default_factory=list)
+    exposure_drift: float = 0.08
+    noise_sigma: float = 2.0
+
+
+def _to_bgr(img: np.ndarray, long_side: int = 640) -> Image:
+    if img.dtype == bool:
+        img = img.astype(np.uint8) * 255
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGR)
+    else:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    scale = long_side / max(img.shape[:2])
+    if scale < 1:
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(img)
+
+
+@cache
+def picture(name: str) -> Image:
+    """A painting image (BGR) from the photographs scikit-image ships."""
+    import skimage.data as data
+
+    if name == "nebula":  # dark and low in texture: the Hubble deep field, darkened
+        img = _to_bgr(data.hubble_deep_field())
+        return np.ascontiguousarray((img.astype(np.float32) * 0.55).astype(np.uint8))
+    if name == "moon_pale":  # low contrast: the moon photograph, contrast halved
+        img = _to_bgr(data.moon()).astype(np.float32)
+        return np.clip((img - img.mean()) * 0.5 + 150, 0, 255).astype(np.uint8)
+    return _to_bgr(getattr(data, name)())
+
+
+def _hang(name: str, wall: int, centre_s: float, width: float, room_h: float,
+          centre_height: float = 1.55) -> Painting:
+    img = picture(name)
+    h = width * img.shape[0] / img.shape[1]
+    return Painting(name, wall, centre_s - width / 2, room_h - centre_height - h / 2, width, img)
+
+
+def painting_point(room: Room, p: Painting, u: float, v: float) -> Array:
+    face = room.faces[p.wall]
+    return face.point(np.array([p.s0 + u * p.width]), np.array([p.t0 + v * p.height]))[0]
+
+
+# ------------------------------------------------------------------------ planning
+Target = tuple[int | None, Callable[[], Array], Array]
+Targets = Callable[[int, Array], Target]
+
+def _turn_fraction(amp: float, limit: float = np.radians(25.0)) -> float:
+    """Share of a minimum-jerk turn of ``amp`` rad after which the target is within
+    ``limit`` of the head."""
+    if amp <= limit:
+        return 0.0
+    x = np.linspace(0, 1, 2001)
+    return float(x[np.argmax(min_jerk(x) >= 1 - limit / amp)])
+
+
+def _fixations(rng: np.random.Generator, start: float, end: float,
+               point_fn: Callable[[], Array]) -> list[Fixation]:
+    out, t = [], start
+    while t < end - 0.15:
+        dur = float(rng.uniform(0.18, 0.5))
+        out.append(Fixation(t, min(t + dur, end), point_fn()))
+        t += dur + float(rng.uniform(0.025, 0.05))
+    return out
+
+
+def _plan(rng: np.random.Generator, room: Room, path: Path, seconds: float,
+          targets: Targets,
+          dwell_range: tuple[float, float], speed_range_deg: tuple[float, float]) -> list[Dwell]:
+    plan: list[Dwell] = []
+    t, k, prev_dir = 0.0, 0, None
+    while t < seconds:
+        pos = path.position(np.array([t]))[0]
+        target, point_fn, centre = targets(k, pos)
+        d = (centre - pos) / np.linalg.norm(centre - pos)
+        speed = np.radians(rng.uniform(*speed_range_deg))
+        amp = 0.0 if prev_dir is None else float(np.arccos(np.clip(d @ prev_dir, -1, 1)))
+        span = max(0.15, 1.875 * amp / speed)
+        first = t + _turn_fraction(amp) * span + (0.03 if k else 0.0)
+        end = min(seconds + 0.5, t + float(rng.uniform(*dwell_range)))
+        plan.append(Dwell(target, centre, t, end, speed, _fixations(rng, first, end, point_fn)))
+        prev_dir, t, k = d, end, k + 1
+    return plan
+
+
+def _painting_targets(rng: np.random.Generator, room: Room, order: list[int],
+                      off_share: float = 0.08):
+    def targets(k: int, pos: Array | None = None) -> Target:  # noqa: ARG001
+        idx = order[k % len(order)]
+        p = room.paintings[idx]
+
+        def point() -> Array:
+            if rng.random() < off_share:  # the frame, the label or the wall beside it
+                u = float(rng.choice([-0.12, 1.1, 1.25]))
+                return painting_point(room, p, u, float(rng.uniform(0.3, 0.9)))
+            return painting_point(room, p, *rng.uniform(0.06, 0.94, size=2))
+
+        return idx, point, painting_point(room, p, 0.5, 0.5)
+
+    return targets
+
+
+def _standing(x: float, z: float) -> Path:
+    return Path(np.array([0.0, 1e6]), np.array([[x, z], [x, z]]))
+
+
+def _gallery(names: list[str], seed: int, people: tuple[Person, ...] = ()) -> Room:
+    h = 3.2
+    paintings = (
+        _hang(names[0], 0, 2.0, 1.1, h),
+        _hang(names[1], 0, 5.0, 1.3, h),
+        _hang(names[2], 0, 8.0, 1.0, h),
+        _hang(names[3], 1, 4.5, 1.2, h),
+        _hang(names[4], 3, 4.0, 1.1, h),
+    )
+    return Room(10.0, 8.0, h, paintings, people, seed)
+
+
+# ------------------------------------------------------------------------ scenes
+def calm(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    room = _gallery(["astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry"], seed)
+    path = _standing(5.0, 4.6)
+    order = list(rng.permutation(5))
+    plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
+                 (60.0, 110.0))
+    return Scene("calm", room, plan, path, exposure_drift=0.05)
+
+
+def fast(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    room = _gallery(["coffee", "nebula", "astronaut", "chelsea", "retina"], seed)
+    path = _standing(5.0, 4.2)
+    paint = _painting_targets(rng, room, list(rng.permutation(5)))
+    away = [np.array([5.0, 0.0, 2.4]), np.array([6.0, -1.5, 0.0]), np.array([3.5, 0.0, 5.5])]
+
+    def targets(k: int, pos: Array) -> Target:
+        if k % 4 != 3:
+            return paint(k - k // 4)
+        centre = away[(k // 4) % len(away)]  # turn away: the floor, the bare south wall
+        on_floor = centre[1] == 0.0
+        spread = np.array([1.0, 0.0, 1.0]) if on_floor else np.array([1.0, 1.0, 0.0])
+        return None, lambda: centre + rng.normal(0, 0.25, 3) * spread, centre
+
+    plan = _plan(rng, room, path, seconds, targets, (1.2, 2.8), (180.0, 300.0))
+    flashes = sorted(float(t) for t in rng.uniform(0.5, seconds - 0.5, size=max(1, int(seconds / 4))))
+    return Scene("fast", room, plan, path, flashes=flashes, exposure_drift=0.12, noise_sigma=3.0)
+
+
+def crowd(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    people = []
+    t = -2.0
+    while t < seconds:
+        leftwards = rng.random() < 0.5
+        z = float(rng.uniform(5.6, 6.8))
+        speed = float(rng.uniform(0.9, 1.5))
+        x0 = 10.5 if leftwards else -0.5
+        direction = np.array([-1.0 if leftwards else 1.0, 0.0, 0.0])
+        people.append(Person(np.array([x0, 0.0, z]), direction, speed, t, t + 11.0 / speed,
+                             person_texture(rng, 200.0)))
+        t += float(rng.uniform(0.8, 2.0))
+    room = _gallery(["chelsea", "astronaut", "coffee", "rocket", "camera"], seed, tuple(people))
+    path = _standing(5.0, 4.6)
+    order = [0, 1, 2, 1, 0, 2]
+    plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
+                 (60.0, 110.0))
+    return Scene("crowd", room, plan, path, exposure_drift=0.05)
+
+
+def walk(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    h, length = 3.2, 24.0
+    names = ["astronaut", "coffee", "moon_pale", "chelsea", "rocket", "immunohistochemistry",
+             "camera", "retina"]
+    paintings = tuple(_hang(n, 0, 2.2 + 2.8 * i, float(rng.uniform(0.9, 1.3)), h)
+                      for i, n in enumerate(names))
+    room = Room(length, 7.0, h, paintings, (), seed)
+    # walk from x=1 to x=23 at z=4.5 (2.5 m from the wall) with stops at a few paintings
+    stops = sorted(rng.choice(len(names), size=3, replace=False))
+    times, xz, t, x = [0.0], [[1.0, 4.5]], 0.0, 1.0
+    for i in stops:
+        stop_x = paintings[i].s0 + paintings[i].width / 2
+        t += abs(stop_x - x) / 0.55
+        t_leave = t + float(rng.uniform(3.0, 5.0))
+        times += [t, t_leave]
+        xz += [[stop_x, 4.5], [stop_x, 4.5]]
+        t, x = t_leave, stop_x
+    times.append(max(seconds, t + abs(23.0 - x) / 0.55))
+    xz.append([23.0, 4.5])
+    path = Path(np.array(times), np.array(xz))
+    paint = _painting_targets(rng, room, list(range(len(names))), off_share=0.06)
+
+    def targets(k: int, pos: Array) -> Target:
+        """The painting 10..60 deg ahead (oblique), else the one most in front."""
+        centres = np.array([painting_point(room, p, 0.5, 0.5) for p in paintings])
+        yaw, _ = yaw_pitch(centres - pos)
+        ahead = np.nonzero((np.degrees(yaw) > 10) & (np.degrees(yaw) < 60))[0]
+        idx = int(ahead[0]) if ahead.size and rng.random() < 0.7 else int(np.argmin(np.abs(yaw)))
+        return paint(idx)
+
+    plan = _plan(rng, room, path, seconds, targets, (2.0, 3.5), (50.0, 90.0))
+    return Scene("walk", room, plan, path, exposure_drift=0.08)
+
+
+SCENES: dict[str, Callable[[np.random.Generator, float, int], Scene]] = {
+    "calm": calm, "fast": fast, "crowd": crowd, "walk": walk,
+}
+
+
+def scene_names() -> list[str]:
+    return list(SCENES)
+
+
+DEFAULT_SECONDS = {"calm": 20.0, "fast": 20.0, "crowd": 20.0, "walk": 64.0}
+
+
+def build_scene(name: str, seconds: float | None, seed: int) -> tuple[Scene, float]:
+    """The scene and the duration to render (the scene's default when None)."""
+    rng = np.random.default_rng(seed)
+    secs = float(seconds) if seconds is not None else DEFAULT_SECONDS[name]
+    return SCENES[name](rng, secs, seed), secs

@@ -1,0 +1,160 @@
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from gazemap.camera import load_camera
+from gazemap.errors import ConfigError
+from gazemap.synth import SynthOptions, scene_names, synthesize
+from gazemap.synth.motion import Trajectory
+from gazemap.synth.scenes import build_scene
+from gazemap.video import VideoReader
+
+
+def _poses(rec, kind):
+    p = pd.read_csv(rec / "truth" / "poses.csv")
+    p = p[p["kind"] == kind]
+    rot = p[[f"r{i}{j}" for i in range(3) for j in range(3)]].to_numpy().reshape(-1, 3, 3)
+    return p[["x", "y", "z"]].to_numpy(), rot
+
+
+def _project(cam, pts_world, pos, rot):
+    """Independent projection with OpenCV's own fisheye model."""
+    cam_pts = (pts_world - pos) @ rot  # rot is world_from_camera
+    out, _ = cv2.fisheye.projectPoints(cam_pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                       cam.camera_matrix, cam.dist_coeffs)
+    return out.reshape(-1, 2)
+
+
+def _world_point(scene, name, u, v):
+    corners = np.array(next(p for p in scene["paintings"] if p["name"] == name)["corners_world"])
+    return corners[0] + u * (corners[1] - corners[0]) + v * (corners[3] - corners[0])
+
+
+def test_gaze_truth_reprojects_onto_recorded_gaze(calm_rec):
+    cam = load_camera(calm_rec / "camera.json")
+    scene = json.loads((calm_rec / "truth" / "scene.json").read_text())
+    gaze = pd.read_csv(calm_rec / "gaze.csv")
+    truth = pd.read_csv(calm_rec / "truth" / "gaze.csv", keep_default_na=False)
+    pos, rot = _poses(calm_rec, "gaze")
+    assert len(gaze) == len(truth) == len(pos)
+    on = np.nonzero(truth["aoi"].to_numpy() != "")[0]
+    assert len(on) > 0.5 * len(truth)
+    for i in on[:: max(1, len(on) // 60)]:
+        w = _world_point(scene, truth["aoi"][i], float(truth["aoi_x"][i]), float(truth["aoi_y"][i]))
+        px = _project(cam, w[None], pos[i], rot[i])[0]
+        np.testing.assert_allclose(px, gaze[["x", "y"]].to_numpy()[i], atol=1e-3)
+
+
+def test_reference_pixels_follow_the_pixel_centre_convention(calm_rec):
+    truth = pd.read_csv(calm_rec / "truth" / "gaze.csv", keep_default_na=False)
+    row = truth[truth["aoi"] != ""].iloc[0]
+    ref = cv2.imread(str(calm_rec / "references" / f"{row['aoi']}.png"))
+    h, w = ref.shape[:2]
+    assert float(row["ref_x"]) == pytest.approx(float(row["aoi_x"]) * w - 0.5)
+    assert float(row["ref_y"]) == pytest.approx(float(row["aoi_y"]) * h - 0.5)
+
+
+def test_rendered_frames_show_the_paintings_where_projection_puts_them(render):
+    rec = render("calm", seconds=1.0, size=(640, 360))
+    cam = load_camera(rec / "camera.json")
+    scene = json.loads((rec / "truth" / "scene.json").read_text())
+    frames = pd.read_csv(rec / "truth" / "frames.csv")
+    pos, rot = _poses(rec, "frame")
+    row = frames.sort_values("area_px").iloc[-1]
+    name, f = row["reference"], int(row["frame"])
+    ref = cv2.imread(str(rec / "references" / f"{name}.png")).astype(float)
+    with VideoReader(rec / "scene.mp4") as r:
+        img = r.read(f, gray=False).astype(float)
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(0.1, 0.9, size=(400, 2))
+    world = np.array([_world_point(scene, name, u, v) for u, v in uv])
+    px = _project(cam, world, pos[f], rot[f])
+    inside = (px[:, 0] > 2) & (px[:, 0] < cam.width - 3) & (px[:, 1] > 2) & (px[:, 1] < cam.height - 3)
+    px, uv = px[inside], uv[inside]
+    assert len(px) > 100
+    seen = img[np.round(px[:, 1]).astype(int), np.round(px[:, 0]).astype(int)]
+    ref_blur = cv2.GaussianBlur(ref, (0, 0), 3)
+    expect = ref_blur[(uv[:, 1] * ref.shape[0]).astype(int), (uv[:, 0] * ref.shape[1]).astype(int)]
+    err = np.abs(seen - expect).mean()
+    control = np.abs(seen - expect[::-1]).mean()
+    assert err < 0.5 * control
+
+
+def test_keyframe_corners_are_projected_painting_corners(calm_rec):
+    cam = load_camera(calm_rec / "camera.json")
+    scene = json.loads((calm_rec / "truth" / "scene.json").read_text())
+    key = json.loads((calm_rec / "truth" / "keyframe_aois.json").read_text())
+    assert key["keyframe"] is not None and key["aois"]
+    pos, rot = _poses(calm_rec, "frame")
+    for aoi in key["aois"]:
+        world = np.array(next(p for p in scene["paintings"] if p["name"] == aoi["name"])["corners_world"])
+        np.testing.assert_allclose(_project(cam, world, pos[key["keyframe"]], rot[key["keyframe"]]),
+                                   aoi["corners"], atol=1e-3)
+
+
+def test_eye_stays_within_35_degrees_of_the_head(render):
+    for scene in scene_names():
+        rec = render(scene, seconds=1.5, size=(160, 90))
+        truth = pd.read_csv(rec / "truth" / "gaze.csv")
+        assert truth["eye_in_head_deg"].max() <= 35.0, scene
+
+
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk"])
+def test_every_scene_renders_with_truth(render, scene):
+    rec = render(scene, seconds=1.5, size=(160, 90))
+    for name in ("scene.mp4", "gaze.csv", "camera.json", "scene_timestamps.csv", "truth/gaze.csv",
+                 "truth/frames.csv", "truth/poses.csv", "truth/keyframe_aois.json",
+                 "truth/scene.json"):
+        assert (rec / name).is_file(), name
+    assert len(list((rec / "references").glob("*.png"))) >= 5
+    gaze = pd.read_csv(rec / "gaze.csv")
+    assert 1 / np.median(np.diff(gaze["timestamp"])) >= 60
+
+
+def test_scene_conditions():
+    fast, secs = build_scene("fast", None, 0)
+    traj = Trajectory(fast.plan, fast.path, secs, 0)
+    speed = np.degrees(traj.angular_speed(np.arange(0, secs, 0.005)))
+    assert 200 <= speed.max() <= 330
+    assert fast.flashes and any(d.target is None for d in fast.plan)
+    walk, secs = build_scene("walk", None, 0)
+    assert secs >= 60 and walk.path.times[-1] >= 60
+    assert len(walk.room.paintings) >= 8
+    crowd, _ = build_scene("crowd", None, 0)
+    assert len(crowd.room.people) >= 8
+
+
+def test_crowd_truth_reports_people_in_front_of_paintings(crowd_rec):
+    truth = pd.read_csv(crowd_rec / "truth" / "gaze.csv", keep_default_na=False)
+    hidden = truth[truth["surface"] == "person"]
+    assert (truth.loc[truth["surface"] == "person", "aoi"] == "").all()
+    assert len(hidden) > 0 and (hidden["hidden_aoi"] != "").any()
+
+
+def test_rendering_is_deterministic(tmp_path):
+    opt = SynthOptions(scene="calm", seconds=0.5, width=160, height=90, seed=3)
+    a, b = synthesize(tmp_path / "a", opt), synthesize(tmp_path / "b", opt)
+    for name in ("gaze.csv", "truth/gaze.csv", "truth/frames.csv", "scene_timestamps.csv"):
+        assert (a / name).read_text() == (b / name).read_text(), name
+    with VideoReader(a / "scene.mp4") as ra, VideoReader(b / "scene.mp4") as rb:
+        assert np.array_equal(ra.read(7), rb.read(7))
+    c = synthesize(tmp_path / "c", SynthOptions(scene="calm", seconds=0.5, width=160, height=90,
+                                                seed=4))
+    assert (a / "gaze.csv").read_text() != (c / "gaze.csv").read_text()
+
+
+def test_bad_options_and_progress(tmp_path):
+    with pytest.raises(ConfigError):
+        synthesize(tmp_path / "x", SynthOptions(scene="nope"))
+    with pytest.raises(ConfigError):
+        synthesize(tmp_path / "x", SynthOptions(width=31))
+    assert not (tmp_path / "x").exists()
+    calls = []
+    synthesize(tmp_path / "p", SynthOptions(seconds=0.3, width=160, height=90),
+               lambda d, t: calls.append((d, t)))
+    assert calls[-1] == (9, 9)
