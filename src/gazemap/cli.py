@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .errors import CancelledError, GazemapError
 
@@ -29,6 +31,22 @@ def _parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="summarize a recording and list its problems")
     info.add_argument("recording", type=Path)
     info.add_argument("--format", help="force a reader instead of detecting the format")
+
+    mp = sub.add_parser("map", help="map gaze onto reference images or a keyframe")
+    mp.add_argument("recording", type=Path)
+    src = mp.add_mutually_exclusive_group(required=True)
+    src.add_argument("--reference", type=Path, action="append",
+                     help="a reference image (repeat for several)")
+    src.add_argument("--keyframe", type=int, help="use the undistorted frame N as reference")
+    mp.add_argument("--aois", type=Path, help="AOIs file (reference pixels; raw frame pixels "
+                    "of the keyframe with --keyframe)")
+    mp.add_argument("--out", type=Path, required=True, help="output folder")
+    mp.add_argument("--start", type=float, help="section start (s from the first frame)")
+    mp.add_argument("--end", type=float, help="section end (s from the first frame)")
+    mp.add_argument("--frames", action="store_true", help="--start/--end are frame numbers")
+    mp.add_argument("--format", help="force a reader instead of detecting the format")
+    mp.add_argument("--cache-dir", type=Path, help="cache folder (default ~/.cache/gazemap)")
+    mp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
 
     syn = sub.add_parser("synth", help="render a synthetic recording with exact truth")
     syn.add_argument("out", type=Path, nargs="?")
@@ -92,7 +110,56 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"info": _cmd_info, "synth": _cmd_synth}
+def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
+    from .errors import ConfigError
+
+    if args.start is None and args.end is None:
+        return None
+    if args.frames:
+        first = int(args.start) if args.start is not None else 0
+        stop = int(args.end) + 1 if args.end is not None else rec.frame_count
+    else:
+        rel = rec.frame_times - rec.frame_times[0]
+        first = int(np.searchsorted(rel, args.start, side="left")) if args.start is not None else 0
+        stop = int(np.searchsorted(rel, args.end, side="right")) if args.end is not None \
+            else rec.frame_count
+    if not 0 <= first < stop <= rec.frame_count:
+        raise ConfigError(f"section {args.start}..{args.end} holds no frames of the video "
+                          f"(0..{rec.frame_count - 1})")
+    return first, stop
+
+
+def _cmd_map(args: argparse.Namespace) -> int:
+    from .mapping import AOI, keyframe_setup, load_aois, map_recording, write_result
+    from .mapping.cache import default_cache_dir
+    from .progress import ProgressBar
+    from .readers import open_recording
+    from .references import load_reference
+
+    rec = open_recording(args.recording, args.format)
+    section = _section(rec, args)
+    if args.keyframe is not None:
+        name = f"keyframe_{args.keyframe}"
+        raw = load_aois(args.aois, [name]) if args.aois else None
+        ref, aois = keyframe_setup(rec, args.keyframe, raw)
+        refs = [ref]
+    else:
+        refs = [load_reference(p) for p in args.reference]
+        aois = [AOI(a["name"], a["reference"], a["corners"])
+                for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
+    cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
+    result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
+                           progress=ProgressBar("mapping"))
+    write_result(result, args.out, reference_images=args.keyframe is not None)
+    counts = result.run["status_counts"]
+    total = max(1, sum(counts.values()))
+    print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "
+          f"frames/s: " + ", ".join(f"{k} {v / total:.1%}" for k, v in counts.items()))
+    print(f"wrote {args.out}")
+    return 0
+
+
+COMMANDS = {"info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

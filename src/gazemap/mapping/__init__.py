@@ -1,0 +1,8 @@
+"""Gaze mapping: time alignment, homographies applied to gaze, AOIs, occlusion, outputs."""
+
+from .aoi import AOI, load_aois, whole_image_aoi
+from .engine import MapConfig, MappingResult, keyframe_setup, map_recording
+from .output import write_result
+
+__all__ = ["AOI", "MapConfig", "MappingResult", "keyframe_setup", "load_aois", "map_recording",
+           "whole_image_aoi", "write_result"]

@@ -1,0 +1,113 @@
+"""Areas of interest: quadrilaterals on a reference, and coordinates relative to them.
+
+AOI coordinates follow the thesis: the perspective transform from the AOI's corners
+(top-left, top-right, bottom-right, bottom-left) to the unit square; (0, 0) is the
+top-left corner, (1, 1) the bottom-right, and a point is inside when both are in
+[0, 1].  For a whole-image AOI that is ``u = (x + 0.5) / width``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import FormatError, MissingFileError
+
+__all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref"]
+
+Array = NDArray[np.float64]
+
+
+def unit_from_ref(corners: Array) -> Array:
+    """Homography from reference pixels to the AOI's unit square."""
+    src = np.asarray(corners, np.float32).reshape(4, 2)
+    dst = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
+
+
+def _convex_in_order(corners: Array) -> bool:
+    c = np.asarray(corners, np.float64)
+    cross = [np.cross(c[(i + 1) % 4] - c[i], c[(i + 2) % 4] - c[(i + 1) % 4]) for i in range(4)]
+    return bool(all(x > 0 for x in cross))
+
+
+@dataclass(frozen=True)
+class AOI:
+    name: str
+    reference: str
+    corners: Array = field(repr=False)  # (4, 2) reference pixels, TL TR BR BL
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.corners, np.float64).reshape(4, 2)
+        object.__setattr__(self, "corners", c)
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"AOI {self.name!r}: corners must be finite")
+        if not _convex_in_order(c):
+            raise ValueError(f"AOI {self.name!r}: corners must form a convex quadrilateral "
+                             "in the order top-left, top-right, bottom-right, bottom-left")
+
+    @property
+    def unit_from_ref(self) -> Array:
+        return unit_from_ref(self.corners)
+
+    def coords(self, ref_xy: Array) -> Array:
+        """AOI coordinates (N, 2) of reference points (N, 2)."""
+        pts = np.asarray(ref_xy, np.float64).reshape(-1, 2)
+        h = self.unit_from_ref
+        hom = np.column_stack([pts, np.ones(len(pts))]) @ h.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return hom[:, :2] / hom[:, 2:3]
+
+    @staticmethod
+    def inside(uv: Array) -> NDArray[np.bool_]:
+        with np.errstate(invalid="ignore"):
+            return np.all((uv >= 0) & (uv <= 1), axis=1)
+
+
+def whole_image_aoi(name: str, width: int, height: int) -> AOI:
+    """The AOI spanning a whole reference image (pixel edges at -0.5 and W-0.5)."""
+    c = [[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5], [-0.5, height - 0.5]]
+    return AOI(name, name, np.array(c))
+
+
+def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
+    """Read an AOIs file; entries come back as dicts with name, reference, corners.
+
+    ``reference`` may be left out when there is one reference.  Corners are checked
+    here for shape; their space (reference or raw keyframe pixels) is the caller's.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError("AOIs file not found", path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise FormatError("not valid JSON", path) from None
+    items = data.get("aois") if isinstance(data, dict) else None
+    if not isinstance(items, list) or not items:
+        raise FormatError('expected {"aois": [{"name": ..., "corners": [[x, y] x 4]}]}', path)
+    out = []
+    for i, item in enumerate(items):
+        name = item.get("name") if isinstance(item, dict) else None
+        corners = np.asarray(item.get("corners", []), dtype=np.float64) if name else None
+        if not name or corners is None or corners.shape != (4, 2) or not np.isfinite(corners).all():
+            raise FormatError(f"AOI {i + 1} needs a name and four [x, y] corners", path)
+        ref = item.get("reference")
+        if ref is None:
+            if len(references) != 1:
+                raise FormatError(f"AOI {name!r} must name its reference (one of "
+                                  f"{', '.join(references)})", path)
+            ref = references[0]
+        if ref not in references:
+            raise FormatError(f"AOI {name!r} names unknown reference {ref!r}", path)
+        if not _convex_in_order(corners):
+            raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
+                              "order top-left, top-right, bottom-right, bottom-left", path)
+        out.append({"name": str(name), "reference": ref, "corners": corners})
+    return out

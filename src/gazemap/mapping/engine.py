@@ -1,0 +1,357 @@
+"""``map_recording``: register every frame to the references and map every gaze sample.
+
+The work is split into chunks of ``TrackerConfig.chunk_frames`` frames; each chunk
+starts with a fresh search (an anchor frame), so chunks are independent units that a
+cache or a cluster can hold or run on their own.  Each gaze sample is mapped with the
+two frames around its own timestamp: its undistorted position is carried to the
+reference by both frames' homographies and the results are blended by time.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .. import __version__
+from ..errors import CancelledError, ConfigError
+from ..recording import LOW_CONFIDENCE, Recording
+from ..references import Reference, keyframe_reference
+from ..tracking.anchor import LOST, REGISTERED, AnchorTracker, ChunkResult, prepare_reference
+from ..tracking.config import TrackerConfig
+from ..tracking.homography import apply
+from ..video import VideoReader, bracket, nearest
+from .aoi import AOI, whole_image_aoi
+from .cache import ChunkCache, digest, fingerprint_file
+from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
+
+__all__ = ["MapConfig", "MappingResult", "map_recording", "keyframe_setup", "STATUSES"]
+
+Array = NDArray[np.float64]
+STATUSES = ("mapped", "not_visible", "occluded", "low_confidence", "outside_video")
+TRACK_STATUS = {0: "lost", 1: "registered", 2: "tracked"}
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
+    low_confidence: float = LOW_CONFIDENCE
+    """Samples below this confidence are reported, not mapped (0..1)."""
+    balance: float = 1.0
+    """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class MappingResult:
+    """The content of a mapping output folder, as DataFrames."""
+
+    gaze: pd.DataFrame
+    per_reference: dict[str, pd.DataFrame]
+    homographies: dict[str, pd.DataFrame]
+    references: list[Reference]
+    aois: list[AOI]
+    run: dict[str, Any]
+
+
+# ---------------------------------------------------------------------------- keyframe
+def keyframe_setup(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
+                   config: MapConfig = MapConfig()) -> tuple[Reference, list[AOI]]:
+    """The thesis's workflow: the undistorted keyframe as the reference; AOI corners
+    clicked on the raw keyframe are undistorted into it."""
+    p = rec.camera.undistorted_camera_matrix(config.balance)
+    ref = keyframe_reference(rec, frame, p)
+    aois = []
+    for a in raw_aois or []:
+        corners = rec.camera.undistorted_from_raw(np.asarray(a["corners"], np.float64), p)
+        if not np.isfinite(corners).all():
+            raise ConfigError(f"AOI {a['name']!r} has corners outside the lens model's range")
+        aois.append(AOI(a["name"], ref.name, corners))
+    if aois:  # register on the AOIs' surroundings: they are what must be located
+        hull = cv2.convexHull(np.vstack([a.corners for a in aois]).astype(np.float32))
+        centre = hull.reshape(-1, 2).mean(axis=0)
+        grown = (hull.reshape(-1, 2) - centre) * 1.6 + centre
+        mask = np.zeros(ref.image.shape[:2], np.uint8)
+        cv2.fillPoly(mask, [np.round(grown).astype(np.int32)], 255)
+        assert ref.mask is not None
+        ref = Reference(ref.name, ref.image, cv2.bitwise_and(mask, ref.mask))
+    return ref, aois
+
+
+# ---------------------------------------------------------------------------- main entry
+def map_recording(
+    recording: Recording,
+    references: list[Reference],
+    aois: list[AOI] | None = None,
+    *,
+    config: MapConfig = MapConfig(),
+    frames: tuple[int, int] | None = None,
+    cache_dir: Path | None = None,
+    progress: Progress | None = None,
+    cancel: Callable[[], bool] | None = None,
+) -> MappingResult:
+    """Map every gaze sample of ``recording`` onto ``references`` and their AOIs.
+
+    ``frames`` = (first, stop) restricts the job to a section (stop exclusive); samples
+    outside it get status ``outside_video``.  ``cancel`` is polled once per frame; when
+    it returns True a :class:`~gazemap.errors.CancelledError` is raised.
+    """
+    if not references:
+        raise ConfigError("at least one reference is needed")
+    names = [r.name for r in references]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"reference names must differ: {', '.join(names)}")
+    aois = list(aois) if aois else [whole_image_aoi(r.name, *r.size) for r in references]
+    f0, f1 = frames if frames is not None else (0, recording.frame_count)
+    if not 0 <= f0 < f1 <= recording.frame_count:
+        raise ConfigError(f"section {f0}..{f1 - 1} is outside the video (0..{recording.frame_count - 1})")
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    p = recording.camera.undistorted_camera_matrix(config.balance)
+    prepared = [prepare_reference(r, config.tracker) for r in references]
+    timings["reference_features_s"] = time.perf_counter() - t_start
+    job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
+    t = time.perf_counter()
+    hs, status, inliers, occl, cached = job.run(f0, f1)
+    timings["registration_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    result = _assemble(recording, references, aois, p, config, (f0, f1), hs, status, inliers, occl)
+    timings["mapping_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_start
+    n_frames = f1 - f0
+    result.run.update({
+        "gazemap_version": __version__, "opencv_version": cv2.__version__, "method": "anchor",
+        "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached,
+        "frames_per_second": n_frames / max(timings["total_s"], 1e-9), "timings": timings,
+        "config": config.to_dict(), "references": names,
+        "undistorted_camera_matrix": p.tolist(),
+    })
+    return result
+
+
+# ---------------------------------------------------------------------------- registration
+class _Job:
+    def __init__(self, rec: Recording, prepared: list, p: Array, config: MapConfig,
+                 cache_dir: Path | None, progress: Progress | None,
+                 cancel: Callable[[], bool] | None):
+        self.rec, self.prepared, self.p, self.cfg = rec, prepared, p, config
+        self.progress, self.cancel = progress, cancel
+        self.tracker = AnchorTracker(rec.camera, p, prepared, config.tracker)
+        self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
+        g = rec.gaze
+        self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
+        self.near = nearest(rec.frame_times, g.timestamps, tolerance=rec.frame_interval)
+        order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
+        self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
+        self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
+        key = digest("anchor-v1", fingerprint_file(rec.video_path), rec.frame_times,
+                     g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict(),
+                     [(r.reference.name, r.reference.image, r.reference.mask) for r in prepared])
+        self.cache = ChunkCache(cache_dir, key)
+
+    def run(self, f0: int, f1: int) -> tuple[dict[str, Array], dict[str, NDArray[np.int8]],
+                                             dict[str, NDArray[np.int32]], dict[str, Array], int]:
+        size = self.cfg.tracker.chunk_frames
+        names = [r.reference.name for r in self.prepared]
+        n_gaze = len(self.rec.gaze)
+        first, last = f0 // size, (f1 - 1) // size
+        c_start, c_stop = first * size, min((last + 1) * size, self.rec.frame_count)
+        hs = {n: np.full((c_stop - c_start, 3, 3), np.nan) for n in names}
+        st = {n: np.zeros(c_stop - c_start, np.int8) for n in names}
+        inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
+        occl = {n: np.full(n_gaze, np.nan) for n in names}
+        cached, done = 0, 0
+        with VideoReader(self.rec.video_path) as reader:
+            gen: Iterator[tuple[int, NDArray[np.uint8]]] | None = None
+            next_index = -1
+            for c in range(first, last + 1):
+                a, b = c * size, min((c + 1) * size, self.rec.frame_count)
+                data = self.cache.load(c)
+                if data is None:
+                    if gen is None or next_index != a:
+                        gen = reader.frames(a, c_stop)
+                    data = self._compute(itertools.islice(gen, b - a), a, b - a)
+                    next_index = b
+                    self.cache.save(c, data)
+                else:
+                    cached += 1
+                for j, n in enumerate(names):
+                    hs[n][a - c_start: b - c_start] = data[f"h{j}"]
+                    st[n][a - c_start: b - c_start] = data[f"s{j}"]
+                    inl[n][a - c_start: b - c_start] = data[f"i{j}"]
+                    occl[n][data[f"oi{j}"]] = data[f"ov{j}"]
+                done += b - a
+                if self.progress is not None:
+                    self.progress(done, c_stop - c_start)
+        sl = slice(f0 - c_start, f1 - c_start)
+        return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
+                {n: inl[n][sl] for n in names}, occl, cached)
+
+    def _compute(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], start: int,
+                 count: int) -> dict[str, np.ndarray]:
+        names = [r.reference.name for r in self.prepared]
+        scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
+
+        def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
+            if self.cancel is not None and self.cancel():
+                raise CancelledError("cancelled by the user")
+            self._occlusion(index, gray, hs, scores)
+
+        res: ChunkResult = self.tracker.run_chunk(frames, start, count, on_frame)
+        out: dict[str, np.ndarray] = {}
+        for j, n in enumerate(names):
+            out[f"h{j}"], out[f"s{j}"], out[f"i{j}"] = res.homographies[n], res.status[n], res.inliers[n]
+            idx = np.concatenate([s[0] for s in scores[n]]) if scores[n] else np.zeros(0, np.intp)
+            val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
+            out[f"oi{j}"], out[f"ov{j}"] = idx, val
+        return out
+
+    def _occlusion(self, index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None],
+                   scores: dict[str, list[tuple[NDArray[np.intp], Array]]]) -> None:
+        idx = np.arange(self.lo[index], self.hi[index])
+        if idx.size == 0:
+            return
+        g = self.rec.gaze
+        idx = idx[g.confidence[idx] >= self.cfg.low_confidence]
+        for ref in self.prepared:
+            h = hs[ref.reference.name]
+            if h is None or idx.size == 0:
+                continue
+            xy = apply(h, self.gaze_und[idx])
+            w, hh = ref.reference.size
+            on = np.isfinite(xy).all(axis=1) & (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) \
+                & (xy[:, 1] >= -0.5) & (xy[:, 1] <= hh - 0.5)
+            if on.any():
+                s = patch_scores(gray, self.pyramids[ref.reference.name], h, self.rec.camera, self.p,
+                                 g.xy[idx[on]], self.cfg.occlusion)
+                scores[ref.reference.name].append((idx[on], s))
+
+
+# ---------------------------------------------------------------------------- gaze mapping
+def _apply_each(hs: Array, pts: Array) -> Array:
+    """Apply per-point homographies (N, 3, 3) to points (N, 2)."""
+    hom = np.einsum("nij,nj->ni", hs, np.column_stack([pts, np.ones(len(pts))]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return hom[:, :2] / hom[:, 2:3]
+
+
+def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
+                       w: Array, und: Array, in_section: NDArray[np.bool_]) -> Array:
+    """Reference positions (N, 2) of samples, blended from the frames around them; NaN
+    where the reference is not located at the sample's time."""
+    n = len(und)
+    out = np.full((n, 2), np.nan)
+    k0, k1 = np.clip(i0 - f0, 0, len(h_frames) - 1), np.clip(i1 - f0, 0, len(h_frames) - 1)
+    p0 = _apply_each(h_frames[k0], und)
+    p1 = _apply_each(h_frames[k1], und)
+    ok0, ok1 = np.isfinite(p0).all(axis=1), np.isfinite(p1).all(axis=1)
+    both = ok0 & ok1
+    out[both] = (1 - w[both, None]) * p0[both] + w[both, None] * p1[both]
+    only0 = ok0 & ~ok1 & (w < 0.5)
+    only1 = ok1 & ~ok0 & (w >= 0.5)
+    out[only0], out[only1] = p0[only0], p1[only1]
+    out[~in_section] = np.nan
+    return out
+
+
+def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], p: Array,
+              config: MapConfig, section: tuple[int, int], hs: dict[str, Array],
+              status: dict[str, NDArray[np.int8]], inliers: dict[str, NDArray[np.int32]],
+              occl: dict[str, Array]) -> MappingResult:
+    f0, f1 = section
+    g = rec.gaze
+    n = len(g)
+    t = g.timestamps
+    half = rec.frame_interval / 2
+    in_section = (t >= rec.frame_times[f0] - half) & (t <= rec.frame_times[f1 - 1] + half)
+    i0, i1, w = bracket(rec.frame_times, t)
+    near = np.where(w > 0.5, i1, i0)
+    und = rec.camera.undistorted_from_raw(g.xy, p)
+    per_ref, pos, on = {}, {}, {}
+    for r in references:
+        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section)
+        pos[r.name] = xy
+        wdt, hgt = r.size
+        with np.errstate(invalid="ignore"):
+            on[r.name] = (xy[:, 0] >= -0.5) & (xy[:, 0] <= wdt - 0.5) & (xy[:, 1] >= -0.5) \
+                & (xy[:, 1] <= hgt - 0.5)
+        per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,
+                                        "visible": np.isfinite(xy).all(axis=1).astype(int),
+                                        "x": xy[:, 0], "y": xy[:, 1]})
+    chosen = np.full(n, -1)
+    best = np.full(n, -1.0)
+    k_near = np.clip(near - f0, 0, f1 - f0 - 1)
+    for j, r in enumerate(references):
+        score = np.where(on[r.name], inliers[r.name][k_near].astype(float), -1.0)
+        better = on[r.name] & (score > best)
+        chosen[better], best[better] = j, score[better]
+    ref_name = np.array([r.name for r in references] + [""], dtype=object)[chosen]
+    ref_xy = np.full((n, 2), np.nan)
+    occluded = np.zeros(n, bool)
+    for j, r in enumerate(references):
+        m = chosen == j
+        ref_xy[m] = pos[r.name][m]
+        s = occl[r.name][m]
+        occluded[m] = np.isfinite(s) & (s < config.occlusion.threshold)
+    low = g.confidence < config.low_confidence
+    st = np.full(n, "not_visible", dtype=object)
+    st[chosen >= 0] = "mapped"
+    st[(chosen >= 0) & occluded] = "occluded"
+    st[low] = "low_confidence"
+    st[~in_section] = "outside_video"
+    aoi_name, aoi_uv = _aoi_hits(aois, ref_name, ref_xy, st == "mapped")
+    gaze = pd.DataFrame({
+        "timestamp": t, "frame": np.where(in_section, near, -1), "status": st,
+        "aoi": aoi_name, "aoi_x": aoi_uv[:, 0], "aoi_y": aoi_uv[:, 1],
+        "reference": np.where(st == "outside_video", "", ref_name),
+        "ref_x": np.where(st == "outside_video", np.nan, ref_xy[:, 0]),
+        "ref_y": np.where(st == "outside_video", np.nan, ref_xy[:, 1]),
+        "confidence": g.confidence,
+    })
+    homs = {r.name: _homography_table(rec, f0, hs[r.name], status[r.name], inliers[r.name])
+            for r in references}
+    counts = {s: int((st == s).sum()) for s in STATUSES}
+    located = {r.name: float(np.mean(status[r.name] != LOST)) for r in references}
+    run = {"status_counts": counts, "share_of_frames_located": located,
+           "registrations": {r.name: int((status[r.name] == REGISTERED).sum()) for r in references}}
+    return MappingResult(gaze, per_ref, homs, references, aois, run)
+
+
+def _aoi_hits(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
+              eligible: NDArray[np.bool_]) -> tuple[NDArray[Any], Array]:
+    n = len(ref_name)
+    name = np.full(n, "", dtype=object)
+    uv_out = np.full((n, 2), np.nan)
+    for a in aois:
+        m = eligible & (ref_name == a.reference) & (name == "")
+        if not m.any():
+            continue
+        uv = a.coords(ref_xy[m])
+        hit = AOI.inside(uv)
+        idx = np.nonzero(m)[0][hit]
+        name[idx] = a.name
+        uv_out[idx] = uv[hit]
+    return name, uv_out
+
+
+def _homography_table(rec: Recording, f0: int, hs: Array, status: NDArray[np.int8],
+                      inliers: NDArray[np.int32]) -> pd.DataFrame:
+    frames = np.arange(f0, f0 + len(hs))
+    df = pd.DataFrame({"frame": frames, "timestamp": rec.frame_times[frames],
+                       "status": [TRACK_STATUS[int(s)] for s in status], "inliers": inliers})
+    flat = hs.reshape(-1, 9)
+    for k in range(9):
+        df[f"h{k // 3}{k % 3}"] = flat[:, k]
+    return df

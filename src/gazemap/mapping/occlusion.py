@@ -1,0 +1,98 @@
+"""Is the gaze target hidden by something in front of the reference?
+
+The image around the gaze point in the frame is compared with the reference warped
+into the frame at the same place, by normalized cross-correlation (insensitive to
+exposure changes and flashes).  Where the reference patch is flat, correlation means
+nothing; there a textured frame patch (something in front) counts as hidden.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import CameraModel
+from ..tracking.homography import apply
+
+__all__ = ["OcclusionConfig", "ReferencePyramid", "patch_scores"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class OcclusionConfig:
+    radius: float = 0.03
+    """Half-size of the compared patch, as share of the frame width (share)."""
+    grid: int = 15
+    """Samples per patch side (count)."""
+    threshold: float = 0.35
+    """Correlation below which the target counts as hidden (NCC, -1..1)."""
+    flat_ref_std: float = 4.0
+    """Reference patches with less grey-level spread than this are flat (grey levels)."""
+    busy_frame_std: float = 14.0
+    """A frame patch over a flat reference with more spread than this is hidden (grey levels)."""
+
+
+class ReferencePyramid:
+    """Grey reference at halving resolutions, so patches are sampled without aliasing."""
+
+    def __init__(self, gray: NDArray[np.uint8], levels: int = 6):
+        self.levels = [gray.astype(np.float32)]
+        for _ in range(levels - 1):
+            if min(self.levels[-1].shape) < 16:
+                break
+            self.levels.append(cv2.pyrDown(self.levels[-1]))
+
+    def sample(self, xy: Array, scale: float) -> NDArray[np.float32]:
+        """Values at reference pixels ``xy`` (N, 2) seen at ``scale`` ref px per frame px."""
+        level = int(np.clip(np.floor(np.log2(max(scale, 1.0))), 0, len(self.levels) - 1))
+        f = 2.0**level
+        pts = ((xy + 0.5) / f - 0.5).astype(np.float32)
+        return _remap(self.levels[level], pts)
+
+
+def _remap(img: NDArray[np.float32], pts: NDArray[np.float32]) -> NDArray[np.float32]:
+    n, cols = len(pts), 512
+    rows = -(-n // cols)
+    mx = np.full(rows * cols, -1e4, np.float32)
+    my = np.full(rows * cols, -1e4, np.float32)
+    mx[:n], my[:n] = pts[:, 0], pts[:, 1]
+    out = cv2.remap(img, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    return out.ravel()[:n]
+
+
+def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
+                 camera: CameraModel, p: Array, gaze_raw: Array,
+                 config: OcclusionConfig = OcclusionConfig()) -> Array:
+    """Similarity (N,) of frame and reference around each raw gaze point; 1 = same."""
+    n = len(gaze_raw)
+    if n == 0:
+        return np.zeros(0)
+    r = config.radius * camera.width
+    g = np.linspace(-r, r, config.grid)
+    off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
+    frame_vals = _remap(frame.astype(np.float32), raw.astype(np.float32)).reshape(n, -1)
+    ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
+    step = np.linalg.norm(ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, 1:]
+                          - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)
+    scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
+    ref_vals = ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
+    return np.array([_similarity(a, b, config) for a, b in zip(frame_vals, ref_vals, strict=True)])
+
+
+def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], config: OcclusionConfig) -> float:
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 0.3 * len(a):
+        return 1.0  # too little of the patch on both images to judge
+    a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
+    sa, sb = float(a.std()), float(b.std())
+    if sb < config.flat_ref_std:
+        return 0.0 if sa > config.busy_frame_std else 1.0
+    if sa < 1e-3:
+        return 0.0
+    return float((a * b).mean() / (sa * sb))

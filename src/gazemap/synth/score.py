@@ -1,0 +1,81 @@
+"""Accuracy of a mapping against a synthetic recording's truth.
+
+Measures (samples with confidence >= 0.6 only):
+
+``f1``, ``precision``, ``recall``
+    AOI hits per sample: a hit is right when the predicted AOI is the painting the
+    observed gaze ray truly lands on.
+``located``
+    Share of samples that truly land on a reference whose reference position was
+    reported (the reference located at the sample's time).
+``median_err_pct``, ``p95_err_pct``
+    Location error of those samples, in percent of the reference's width.
+``false_visible``
+    Share of (sample, reference) pairs reported visible while none of the reference is
+    in view.
+``drift_ratio``
+    Median error of the last fifth of the recording over that of the first fifth.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["score_mapping"]
+
+
+def _f1(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    tp = int(np.sum((pred == truth) & (truth != "")))
+    fp = int(np.sum((pred != "") & (pred != truth)))
+    fn = int(np.sum((truth != "") & (pred != truth)))
+    precision = tp / (tp + fp) if tp + fp else 1.0
+    recall = tp / (tp + fn) if tp + fn else 1.0
+    f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0
+    return {"f1": f1, "precision": precision, "recall": recall, "tp": tp, "fp": fp, "fn": fn}
+
+
+def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd.DataFrame],
+                  ref_widths: dict[str, int]) -> dict[str, Any]:
+    truth = pd.read_csv(rec_dir / "truth" / "gaze.csv", keep_default_na=False)
+    t_ref_x = pd.to_numeric(truth["ref_x"], errors="coerce").to_numpy()
+    t_ref_y = pd.to_numeric(truth["ref_y"], errors="coerce").to_numpy()
+    frames = pd.read_csv(rec_dir / "truth" / "frames.csv")
+    conf_ok = gaze["confidence"].to_numpy() >= 0.6
+    t_aoi = truth["aoi"].to_numpy().astype(str)
+    pred = gaze["aoi"].fillna("").to_numpy().astype(str)
+    out: dict[str, Any] = _f1(pred[conf_ok], t_aoi[conf_ok])
+    errs, times, on_total, located, fv_num, fv_den = [], [], 0, 0, 0, 0
+    t = gaze["timestamp"].to_numpy()
+    for name, df in per_reference.items():
+        if name not in ref_widths:
+            continue
+        on = conf_ok & (t_aoi == name)
+        vis = df["visible"].to_numpy().astype(bool)
+        on_total += int(on.sum())
+        m = on & vis
+        located += int(m.sum())
+        dx = df["x"].to_numpy()[m] - t_ref_x[m]
+        dy = df["y"].to_numpy()[m] - t_ref_y[m]
+        errs.append(np.hypot(dx, dy) / ref_widths[name] * 100)
+        times.append(t[m])
+        view = frames[frames["reference"] == name].set_index("frame")["in_view_fraction"]
+        fr = np.clip(df["frame"].to_numpy(), 0, view.index.max())
+        none_in_view = view.reindex(fr).to_numpy() == 0
+        fv_num += int(np.sum(none_in_view & vis))
+        fv_den += int(np.sum(none_in_view))
+    err = np.concatenate(errs) if errs else np.zeros(0)
+    tt = np.concatenate(times) if times else np.zeros(0)
+    out["located"] = located / on_total if on_total else float("nan")
+    out["median_err_pct"] = float(np.median(err)) if err.size else float("nan")
+    out["p95_err_pct"] = float(np.percentile(err, 95)) if err.size else float("nan")
+    out["false_visible"] = fv_num / fv_den if fv_den else 0.0
+    if err.size > 20:
+        order = np.argsort(tt)
+        k = max(1, len(order) // 5)
+        first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
+        out["drift_ratio"] = float(last / first) if first > 0 else float("nan")
+    return out

@@ -1,0 +1,1 @@
+"""Frame-to-reference registration: features, matching, homographies and trackers."""

@@ -1,0 +1,259 @@
+"""The default method: every frame registered to each reference itself, so errors
+cannot accumulate along a chain.
+
+Per reference and frame:
+
+1. **Track.** Corners anchored on the reference (their reference coordinates fixed
+   when they were seeded) are followed with pyramidal Lucas–Kanade flow from the
+   previous frame (forward–backward checked); their undistorted positions against
+   their fixed reference coordinates give ``ref_from_frame`` by MAGSAC.
+2. **Anchor.** Every ``anchor_interval`` frames, and whenever tracking weakens, the
+   frame is registered afresh against the reference's own features (RootSIFT, FLANN,
+   ratio test, MAGSAC) in the region where the reference is expected; new corners are
+   seeded from that registration.
+3. **Search.** A reference that is not located is searched for in the whole frame every
+   ``search_interval`` frames, so one that leaves view and comes back is found again.
+
+Every homography is validated: inlier count and share, a convex, unmirrored, not too
+small or oblique outline, the reference in front of the camera.  Keypoints are
+detected on the raw frame and their coordinates undistorted (no frame is remapped).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import CameraModel
+from ..references import Reference
+from .config import TrackerConfig
+from .features import Features, ReferenceIndex, detect
+from .homography import Estimate, apply, estimate, plausible
+
+__all__ = ["LOST", "REGISTERED", "TRACKED", "ChunkResult", "AnchorTracker", "prepare_reference"]
+
+Array = NDArray[np.float64]
+LOST, REGISTERED, TRACKED = 0, 1, 2
+
+
+@dataclass
+class PreparedReference:
+    reference: Reference
+    index: ReferenceIndex
+    outline: Array  # (K, 2) points along the reference border, reference px
+
+
+def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReference:
+    """Features of a reference, computed once (reduced when it is very large)."""
+    gray = ref.gray
+    scale = min(1.0, config.reference_max_side / max(gray.shape))
+    feats = detect(gray, config.reference_features, ref.mask, scale)
+    w, h = ref.size
+    t = np.linspace(0, 1, 9)[:-1]
+    top = np.column_stack([-0.5 + t * w, np.full(8, -0.5)])
+    right = np.column_stack([np.full(8, w - 0.5), -0.5 + t * h])
+    bottom = np.column_stack([w - 0.5 - t * w, np.full(8, h - 0.5)])
+    left = np.column_stack([np.full(8, -0.5), h - 0.5 - t * h])
+    return PreparedReference(ref, ReferenceIndex(feats), np.vstack([top, right, bottom, left]))
+
+
+@dataclass
+class _State:
+    h: Array | None = None  # ref_from_undistorted
+    raw: NDArray[np.float32] = field(default_factory=lambda: np.zeros((0, 1, 2), np.float32))
+    ref: Array = field(default_factory=lambda: np.zeros((0, 2)))
+    velocity: NDArray[np.float32] = field(default_factory=lambda: np.zeros((0, 1, 2), np.float32))
+    since_anchor: int = 0
+    since_search: int = 10**9
+
+
+@dataclass
+class ChunkResult:
+    """Per reference: ``ref_from_undistorted`` (F, 3, 3; NaN where not located),
+    status (F,) and inlier counts (F,) for frames ``start .. start + F - 1``."""
+
+    start: int
+    homographies: dict[str, Array]
+    status: dict[str, NDArray[np.int8]]
+    inliers: dict[str, NDArray[np.int32]]
+
+
+FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None]], None]
+
+
+class AnchorTracker:
+    """Registers frames to references; one instance per recording."""
+
+    def __init__(self, camera: CameraModel, p: Array, references: list[PreparedReference],
+                 config: TrackerConfig = TrackerConfig()):
+        self.camera, self.p, self.refs, self.cfg = camera, p, references, config
+        self._px = camera.width / 1280.0  # thresholds are given at 1280 px width
+
+    # ------------------------------------------------------------------ public
+    def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
+                  on_frame: FrameHook | None = None) -> ChunkResult:
+        """Process ``count`` consecutive frames starting with a fresh search."""
+        names = [r.reference.name for r in self.refs]
+        hs = {n: np.full((count, 3, 3), np.nan) for n in names}
+        st = {n: np.zeros(count, np.int8) for n in names}
+        inl = {n: np.zeros(count, np.int32) for n in names}
+        states = {n: _State() for n in names}
+        prev = None
+        for index, frame in frames:
+            k = index - start
+            gray = np.ascontiguousarray(frame)
+            search: Features | None = None
+            for ref in self.refs:
+                n = ref.reference.name
+                status, count_in, search = self._step(ref, states[n], gray, prev, search)
+                st[n][k], inl[n][k] = status, count_in
+                if states[n].h is not None and status != LOST:
+                    hs[n][k] = states[n].h
+            prev = gray
+            if on_frame is not None:
+                on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
+        return ChunkResult(start, hs, st, inl)
+
+    # ------------------------------------------------------------------ per frame
+    def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+              prev: NDArray[np.uint8] | None,
+              search: Features | None) -> tuple[int, int, Features | None]:
+        cfg = self.cfg
+        tracked = 0
+        if s.h is not None and prev is not None and len(s.raw):
+            tracked = self._track(s, prev, gray, ref)
+        s.since_anchor += 1
+        s.since_search += 1
+        weak = s.h is None or tracked < cfg.min_tracked
+        if s.h is not None and (weak or s.since_anchor >= cfg.anchor_interval):
+            est = self._anchor(ref, s, gray)
+            if est:
+                return REGISTERED, est.inliers, search
+            if not weak:
+                return TRACKED, tracked, search
+            s.h = None
+        if s.h is None and s.since_search >= cfg.search_interval:
+            s.since_search = 0
+            if search is None:
+                search = detect(gray, cfg.frame_features, None, cfg.search_scale)
+            est = self._register(ref, s, gray, search)
+            if est:
+                self._anchor(ref, s, gray)  # refine at full resolution where possible
+                return REGISTERED, est.inliers, search
+        if s.h is None:
+            return LOST, 0, search
+        return TRACKED, tracked, search
+
+    def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
+               ref: PreparedReference) -> int:
+        cfg = self.cfg
+        win = (cfg.lk_window,) * 2
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+        guess = (s.raw + s.velocity).astype(np.float32)
+        nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(prev, gray, s.raw, guess.copy(), winSize=win,
+                                               maxLevel=cfg.lk_levels, criteria=crit,
+                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, prev, nxt, s.raw.copy(), winSize=win,
+                                                maxLevel=cfg.lk_levels, criteria=crit,
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        fb = np.linalg.norm((back - s.raw).reshape(-1, 2), axis=1)
+        good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < cfg.fb_max_px)
+        s.velocity = (nxt - s.raw)[good]
+        s.raw, s.ref = nxt[good], s.ref[good]
+        if len(s.raw) < cfg.min_tracked:
+            return len(s.raw)
+        und = self.camera.undistorted_from_raw(s.raw.reshape(-1, 2), self.p)
+        est, inl = estimate(und, s.ref, cfg.track_ransac_px * self._px, cfg.min_tracked, 0.5)
+        if est:
+            est = self._validated(est, ref)
+        if not est:
+            return 0
+        s.raw, s.ref, s.velocity = s.raw[inl], s.ref[inl], s.velocity[inl]
+        s.h = est.h
+        return est.inliers
+
+    # ------------------------------------------------------------------ registration
+    def _anchor(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> Estimate:
+        """Register in the region where the reference is expected, at full resolution."""
+        assert s.h is not None
+        box = self._region(ref, s.h, pad=0.15)
+        if box is None:
+            return Estimate(None, 0, 0, "reference out of view")
+        x0, y0, x1, y1 = box
+        area = (x1 - x0) * (y1 - y0)
+        scale = float(min(1.0, np.sqrt(420.0 * 420.0 * self._px**2 / max(area, 1))))
+        feats = detect(gray[y0:y1, x0:x1], self.cfg.frame_features, None, scale)
+        feats = Features(feats.points + [x0, y0], feats.descriptors)
+        return self._register(ref, s, gray, feats)
+
+    def _register(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                  feats: Features) -> Estimate:
+        cfg = self.cfg
+        q, t = ref.index.match(feats, cfg.ratio)
+        if len(q) < cfg.min_inliers:
+            return Estimate(None, 0, len(q), "too few matches")
+        und = self.camera.undistorted_from_raw(feats.points[q], self.p)
+        finite = np.isfinite(und).all(axis=1)
+        est, _ = estimate(und[finite], ref.index.features.points[t[finite]], cfg.ransac_px * self._px,
+                          cfg.min_inliers, cfg.min_inlier_ratio)
+        if est:
+            est = self._validated(est, ref)
+        if est:
+            s.h, s.since_anchor = est.h, 0
+            self._seed(ref, s, gray)
+        return est
+
+    def _validated(self, est: Estimate, ref: PreparedReference) -> Estimate:
+        assert est.h is not None
+        try:
+            frame_from_ref = np.linalg.inv(est.h)
+        except np.linalg.LinAlgError:
+            return Estimate(None, est.inliers, est.matches, "singular")
+        why = plausible(frame_from_ref, ref.reference.size, self.camera.width * self.p[0, 0]
+                        / self.camera.camera_matrix[0, 0], self.cfg.min_scale, self.cfg.max_anisotropy)
+        return Estimate(None, est.inliers, est.matches, why) if why else est
+
+    def _outline_raw(self, ref: PreparedReference, h: Array) -> Array:
+        und = apply(np.linalg.inv(h), ref.outline)
+        return self.camera.raw_from_undistorted(und, self.p)
+
+    def _region(self, ref: PreparedReference, h: Array, pad: float) -> tuple[int, int, int, int] | None:
+        raw = self._outline_raw(ref, h)
+        raw = raw[np.isfinite(raw).all(axis=1)]
+        if len(raw) < 3:
+            return None
+        lo, hi = raw.min(axis=0), raw.max(axis=0)
+        margin = (hi - lo) * pad
+        x0, y0 = np.maximum(np.floor(lo - margin), 0).astype(int)
+        x1 = int(min(np.ceil(hi[0] + margin[0]), self.camera.width))
+        y1 = int(min(np.ceil(hi[1] + margin[1]), self.camera.height))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        return x0, y0, x1, y1
+
+    def _seed(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Corners inside the reference's outline, with reference coordinates from s.h."""
+        assert s.h is not None
+        raw = self._outline_raw(ref, s.h)
+        mask = np.zeros(gray.shape, np.uint8)
+        ok = np.isfinite(raw).all(axis=1)
+        if ok.sum() >= 3:
+            cv2.fillPoly(mask, [np.round(raw[ok]).astype(np.int32)], 255)
+            mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
+        area = float(np.count_nonzero(mask))
+        spacing = max(3.0, 0.5 * np.sqrt(area / self.cfg.track_points))
+        pts = cv2.goodFeaturesToTrack(gray, self.cfg.track_points, 0.005, spacing, mask=mask,
+                                      blockSize=5)
+        if pts is None:
+            s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
+            s.velocity = s.raw.copy()
+            return
+        und = self.camera.undistorted_from_raw(pts.reshape(-1, 2).astype(np.float64), self.p)
+        good = np.isfinite(und).all(axis=1)
+        s.raw = pts[good].astype(np.float32)
+        s.ref = apply(s.h, und[good])
+        s.velocity = np.zeros_like(s.raw)

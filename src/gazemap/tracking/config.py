@@ -1,0 +1,68 @@
+"""Every threshold of the default mapping method, in one place, with units and reasons."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from ..errors import ConfigError
+
+__all__ = ["TrackerConfig"]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    # --- keypoints and matching -------------------------------------------------
+    frame_features: int = 1500
+    """SIFT keypoints detected per search image (count)."""
+    reference_features: int = 4000
+    """SIFT keypoints per reference image, computed once (count)."""
+    reference_max_side: int = 1200
+    """References larger than this are reduced for feature extraction (px)."""
+    search_scale: float = 0.5
+    """Scale of the frame for whole-frame searches; SIFT at 640x360 costs a quarter (ratio)."""
+    ratio: float = 0.8
+    """Lowe's ratio test on RootSIFT distances (ratio)."""
+    # --- homography estimation and validation -----------------------------------
+    ransac_px: float = 3.0
+    """MAGSAC inlier threshold in undistorted frame pixels at 1280 px width (px)."""
+    min_inliers: int = 14
+    """Fewest inlier matches for a registration to count (count)."""
+    min_inlier_ratio: float = 0.2
+    """Fewest inliers among ratio-test matches (share)."""
+    min_scale: float = 0.02
+    """Smallest side of the projected reference as share of the frame width (share)."""
+    max_anisotropy: float = 8.0
+    """Largest ratio of the projected reference's opposite sides (ratio); views steeper
+    than ~80 degrees give larger ratios and are not trusted."""
+    # --- tracking between anchor frames -----------------------------------------
+    anchor_interval: int = 10
+    """Frames between re-registrations against the reference (the thesis's m-frames)."""
+    search_interval: int = 3
+    """Frames between whole-frame searches for a reference that is not located."""
+    track_points: int = 160
+    """Corners tracked per reference (count)."""
+    min_tracked: int = 24
+    """Fewest surviving tracked points before re-registering at once (count)."""
+    lk_window: int = 21
+    """Lucas-Kanade window (px)."""
+    lk_levels: int = 4
+    """Pyramid levels; 4 follows ~150 px of motion per frame (count)."""
+    fb_max_px: float = 1.0
+    """Largest forward-backward disagreement of a tracked point (px)."""
+    track_ransac_px: float = 2.0
+    """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
+    # --- work split -----------------------------------------------------------------
+    chunk_frames: int = 300
+    """Frames per independent work unit; each starts with a fresh search (frames)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, int | float) and value <= 0:
+                raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
+        if not 0 < self.ratio < 1 or not 0 < self.search_scale <= 1:
+            raise ConfigError("ratio and search_scale must lie in (0, 1]")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)

@@ -1,0 +1,94 @@
+"""Homography estimation (USAC MAGSAC) and validation.
+
+A failed estimate is a value, not an exception: :class:`Estimate` with ``ok`` False
+carries the reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Estimate", "estimate", "apply", "plausible", "project_corners"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    h: Array | None
+    inliers: int
+    matches: int
+    reason: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.h is not None and not self.reason
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+def apply(h: Array, pts: Array) -> Array:
+    """Apply a 3x3 homography to points (N, 2)."""
+    pts = np.asarray(pts, np.float64).reshape(-1, 2)
+    hom = np.column_stack([pts, np.ones(len(pts))]) @ np.asarray(h).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return hom[:, :2] / hom[:, 2:3]
+
+
+def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
+             min_ratio: float) -> tuple[Estimate, NDArray[np.bool_]]:
+    """``dst_from_src`` by MAGSAC, and the inlier mask."""
+    n = len(src)
+    none = np.zeros(n, bool)
+    if n < max(4, min_inliers):
+        return Estimate(None, 0, n, "too few matches"), none
+    h, mask = cv2.findHomography(src.astype(np.float32), dst.astype(np.float32), cv2.USAC_MAGSAC,
+                                 threshold, maxIters=2000, confidence=0.999)
+    if h is None or mask is None:
+        return Estimate(None, 0, n, "no homography"), none
+    inl = mask.ravel().astype(bool)
+    k = int(inl.sum())
+    if k < min_inliers:
+        return Estimate(None, k, n, "too few inliers"), inl
+    if k < min_ratio * n:
+        return Estimate(None, k, n, "inlier ratio too low"), inl
+    if not np.all(np.isfinite(h)) or abs(np.linalg.det(h)) < 1e-12:
+        return Estimate(None, k, n, "degenerate"), inl
+    return Estimate(h / h[2, 2], k, n), inl
+
+
+def project_corners(frame_from_ref: Array, size: tuple[int, int]) -> Array:
+    w, h = size
+    c = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    return apply(frame_from_ref, c)
+
+
+def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: float,
+              min_scale: float, max_anisotropy: float) -> str:
+    """Why the reference's projected outline cannot be a view of a plane ('' if it can):
+    not convex or mirrored, the plane behind the camera, too small, or too oblique."""
+    w, h = ref_size
+    grid = np.array([[x, y] for y in (-0.5, h - 0.5) for x in (-0.5, w - 0.5)])
+    hom = np.column_stack([grid, np.ones(4)]) @ frame_from_ref.T
+    if np.any(hom[:, 2] <= 0) != np.all(hom[:, 2] <= 0):
+        return "reference straddles the horizon"
+    c = project_corners(frame_from_ref, ref_size)
+    if not np.all(np.isfinite(c)):
+        return "corners at infinity"
+    edges = np.roll(c, -1, axis=0) - c
+    cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    if not (np.all(cross > 0) or np.all(cross < 0)):
+        return "outline not convex"
+    if np.all(cross < 0):
+        return "outline mirrored"
+    sides = np.linalg.norm(edges, axis=1)
+    if sides.min() < min_scale * frame_width:
+        return "outline too small"
+    if max(sides[0] / sides[2], sides[2] / sides[0], sides[1] / sides[3], sides[3] / sides[1]) > max_anisotropy:
+        return "view too oblique"
+    return ""
