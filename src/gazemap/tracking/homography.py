@@ -89,6 +89,7 @@ def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: flo
     sides = np.linalg.norm(edges, axis=1)
     if sides.min() < min_scale * frame_width:
         return "outline too small"
-    if max(sides[0] / sides[2], sides[2] / sides[0], sides[1] / sides[3], sides[3] / sides[1]) > max_anisotropy:
+    ratios = (sides[0] / sides[2], sides[2] / sides[0], sides[1] / sides[3], sides[3] / sides[1])
+    if max(ratios) > max_anisotropy:
         return "view too oblique"
     return ""
