@@ -33,8 +33,9 @@ def unit_from_ref(corners: Array) -> Array:
 
 def _convex_in_order(corners: Array) -> bool:
     c = np.asarray(corners, np.float64)
-    cross = [np.cross(c[(i + 1) % 4] - c[i], c[(i + 2) % 4] - c[(i + 1) % 4]) for i in range(4)]
-    return bool(all(x > 0 for x in cross))
+    e = np.roll(c, -1, axis=0) - c
+    nxt = np.roll(e, -1, axis=0)
+    return bool(np.all(e[:, 0] * nxt[:, 1] - e[:, 1] * nxt[:, 0] > 0))
 
 
 @dataclass(frozen=True)

@@ -209,7 +209,7 @@ class _Job:
                 raise CancelledError("cancelled by the user")
             self._occlusion(index, gray, hs, scores)
 
-        res: ChunkResult = self.tracker.run_chunk(frames, start, count, on_frame)
+        res: ChunkResult = self.tracker.run_chunk(frames, start, count, on_frame, self._gaze_at)
         out: dict[str, np.ndarray] = {}
         for j, n in enumerate(names):
             out[f"h{j}"], out[f"s{j}"], out[f"i{j}"] = res.homographies[n], res.status[n], res.inliers[n]
@@ -217,6 +217,16 @@ class _Job:
             val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
             out[f"oi{j}"], out[f"ov{j}"] = idx, val
         return out
+
+    def _gaze_at(self, index: int) -> Array | None:
+        """Mean raw gaze of the confident samples nearest to frame ``index``."""
+        idx = np.arange(self.lo[index], self.hi[index])
+        g = self.rec.gaze
+        idx = idx[g.confidence[idx] >= self.cfg.low_confidence]
+        if idx.size == 0:
+            return None
+        xy = g.xy[idx]
+        return xy.mean(axis=0) if np.isfinite(xy).all() else None
 
     def _occlusion(self, index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None],
                    scores: dict[str, list[tuple[NDArray[np.intp], Array]]]) -> None:

@@ -36,7 +36,7 @@ class SynthOptions:
     fps: float = 30.0
     gaze_rate: float = 120.0  # Hz
     start_time: float = 1000.0  # s, clock of the first frame
-    exposure: float = 1 / 60  # s, shutter time (motion blur)
+    exposure: float = 1 / 90  # s, shutter time (motion blur); indoor auto-exposure
     gaze_noise_deg: float = 0.15  # angular sd of gaze noise
     low_confidence_share: float = 0.02
     crf: int = 21  # H.264 quality

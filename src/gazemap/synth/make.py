@@ -149,7 +149,7 @@ def _frame(job: tuple[int, float]) -> tuple[np.ndarray, list[dict[str, Any]], li
                                           ("renderer", "scene", "camera", "traj", "opt"))
     rng = np.random.default_rng([opt.seed, i])
     blur_px = float(traj.angular_speed(np.array([t]))[0]) * opt.exposure * camera.camera_matrix[0, 0]
-    n_sub = int(np.clip(np.ceil(blur_px / 5.0), 1, 9)) | 1
+    n_sub = int(np.clip(np.ceil(blur_px / 2.5), 1, 13)) | 1
     times = t + np.linspace(-opt.exposure / 2, opt.exposure / 2, n_sub) if n_sub > 1 else np.array([t])
     pos, rot = traj.pose(times)
     acc = np.zeros((camera.height, camera.width, 3), np.float32)
@@ -159,7 +159,10 @@ def _frame(job: tuple[int, float]) -> tuple[np.ndarray, list[dict[str, Any]], li
         acc += img
         if j == n_sub // 2:
             ids = sid
-    img = _effects(acc / n_sub, float(t), scene, opt, rng, _STATE["phases"])
+    img = acc / n_sub
+    if n_sub > 1:  # smooth the steps between sub-frames into a continuous smear
+        img = cv2.GaussianBlur(img, (0, 0), 0.6 * blur_px / n_sub)
+    img = _effects(img, float(t), scene, opt, rng, _STATE["phases"])
     p0, r0 = traj.pose(np.array([t]))
     vis = _visibility(scene.room, camera, p0[0], r0[0], float(t), i)
     area = [int(np.count_nonzero(ids == PAINTING + k)) for k in range(len(scene.room.paintings))]

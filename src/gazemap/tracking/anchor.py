@@ -11,8 +11,11 @@ Per reference and frame:
    frame is registered afresh against the reference's own features (RootSIFT, FLANN,
    ratio test, MAGSAC) in the region where the reference is expected; new corners are
    seeded from that registration.
-3. **Search.** A reference that is not located is searched for in the whole frame every
-   ``search_interval`` frames, so one that leaves view and comes back is found again.
+3. **Search.** A reference that is not located is searched for in the whole frame with
+   ORB, and around the gaze point with SIFT, so one that leaves view and comes back is
+   found again.  A search is repeated only when the view has moved since the last one
+   (sparse flow at quarter resolution measures it) or after ``search_max_interval``
+   frames: a still view that showed nothing shows nothing new.
 
 Every homography is validated: inlier count and share, a convex, unmirrored, not too
 small or oblique outline, the reference in front of the camera.  Keypoints are
@@ -31,7 +34,7 @@ from numpy.typing import NDArray
 from ..camera import CameraModel
 from ..references import Reference
 from .config import TrackerConfig
-from .features import Features, ReferenceIndex, detect
+from .features import Features, OrbIndex, ReferenceIndex, detect, detect_orb
 from .homography import Estimate, apply, estimate, plausible
 
 __all__ = ["LOST", "REGISTERED", "TRACKED", "ChunkResult", "AnchorTracker", "prepare_reference"]
@@ -44,6 +47,7 @@ LOST, REGISTERED, TRACKED = 0, 1, 2
 class PreparedReference:
     reference: Reference
     index: ReferenceIndex
+    orb: OrbIndex
     outline: Array  # (K, 2) points along the reference border, reference px
 
 
@@ -51,14 +55,50 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
     """Features of a reference, computed once (reduced when it is very large)."""
     gray = ref.gray
     scale = min(1.0, config.reference_max_side / max(gray.shape))
-    feats = detect(gray, config.reference_features, ref.mask, scale)
+    feats = detect(gray, config.reference_features, ref.mask, scale, config.sift_contrast)
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1 else gray
+    mask = None
+    if ref.mask is not None:
+        mask = cv2.resize(ref.mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
+    orb_pts, orb_desc = detect_orb(small, 2 * config.reference_features, mask)
+    orb = OrbIndex((orb_pts + 0.5) / scale - 0.5, orb_desc)
     w, h = ref.size
     t = np.linspace(0, 1, 9)[:-1]
     top = np.column_stack([-0.5 + t * w, np.full(8, -0.5)])
     right = np.column_stack([np.full(8, w - 0.5), -0.5 + t * h])
     bottom = np.column_stack([w - 0.5 - t * w, np.full(8, h - 0.5)])
     left = np.column_stack([np.full(8, -0.5), h - 0.5 - t * h])
-    return PreparedReference(ref, ReferenceIndex(feats), np.vstack([top, right, bottom, left]))
+    return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]))
+
+
+class MotionGate:
+    """How far the view has moved (median sparse flow at quarter resolution, summed) and
+    how sharp the frame is (variance of the Laplacian), to tell when a search is worth
+    repeating."""
+
+    def __init__(self, width: int, height: int, grid: int = 8):
+        self.total = 0.0
+        self.sharpness = 0.0
+        self._size = (max(16, width // 4), max(16, height // 4))
+        xs = np.linspace(0.1, 0.9, grid) * self._size[0]
+        ys = np.linspace(0.1, 0.9, grid) * self._size[1]
+        self._pts = np.array([[x, y] for y in ys for x in xs], np.float32).reshape(-1, 1, 2)
+        self._prev: NDArray[np.uint8] | None = None
+        self._jump = 0.05 * width
+
+    def update(self, gray: NDArray[np.uint8]) -> None:
+        small = cv2.resize(gray, self._size, interpolation=cv2.INTER_AREA)
+        self.sharpness = float(cv2.Laplacian(small, cv2.CV_32F).var())
+        if self._prev is not None:
+            nxt, ok, _ = cv2.calcOpticalFlowPyrLK(self._prev, small, self._pts, None,
+                                                  winSize=(15, 15), maxLevel=3)
+            ok = ok.ravel().astype(bool)
+            if ok.sum() >= 10:
+                d = np.linalg.norm((nxt - self._pts).reshape(-1, 2)[ok], axis=1)
+                self.total += float(np.median(d)) * 4.0
+            else:
+                self.total += self._jump
+        self._prev = small
 
 
 @dataclass
@@ -69,6 +109,8 @@ class _State:
     velocity: NDArray[np.float32] = field(default_factory=lambda: np.zeros((0, 1, 2), np.float32))
     since_anchor: int = 0
     since_search: int = 10**9
+    motion_at_search: float = -1e18
+    sharpness_at_search: float = 0.0
 
 
 @dataclass
@@ -83,6 +125,37 @@ class ChunkResult:
 
 
 FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None]], None]
+GazeAt = Callable[[int], Array | None]
+
+
+class _Searches:
+    """Search features of one frame, computed at most once and only when needed."""
+
+    def __init__(self, tracker: AnchorTracker, gray: NDArray[np.uint8], gaze: Array | None):
+        self._t, self._gray, self._gaze = tracker, gray, gaze
+        self._orb: tuple[Array, NDArray[np.uint8]] | None = None
+        self._window: Features | None = None
+
+    def orb(self) -> tuple[Array, NDArray[np.uint8]]:
+        if self._orb is None:
+            self._orb = detect_orb(self._gray, self._t.cfg.orb_features)
+        return self._orb
+
+    def window(self) -> Features | None:
+        if self._gaze is None:
+            return None
+        if self._window is None:
+            cam = self._t.camera
+            half = 0.5 * self._t.cfg.gaze_window * cam.width
+            x, y = self._gaze
+            x0, y0 = int(max(0, x - half)), int(max(0, y - half))
+            x1, y1 = int(min(cam.width, x + half)), int(min(cam.height, y + half))
+            if x1 - x0 < 32 or y1 - y0 < 32:
+                return None
+            f = detect(self._gray[y0:y1, x0:x1], self._t.cfg.frame_features, None, 1.0,
+                       self._t.cfg.sift_contrast)
+            self._window = Features(f.points + [x0, y0], f.descriptors)
+        return self._window
 
 
 class AnchorTracker:
@@ -95,21 +168,23 @@ class AnchorTracker:
 
     # ------------------------------------------------------------------ public
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
-                  on_frame: FrameHook | None = None) -> ChunkResult:
+                  on_frame: FrameHook | None = None, gaze_at: GazeAt | None = None) -> ChunkResult:
         """Process ``count`` consecutive frames starting with a fresh search."""
         names = [r.reference.name for r in self.refs]
         hs = {n: np.full((count, 3, 3), np.nan) for n in names}
         st = {n: np.zeros(count, np.int8) for n in names}
         inl = {n: np.zeros(count, np.int32) for n in names}
         states = {n: _State() for n in names}
+        self.gate = MotionGate(self.camera.width, self.camera.height)
         prev = None
         for index, frame in frames:
             k = index - start
             gray = np.ascontiguousarray(frame)
-            search: Features | None = None
+            self.gate.update(gray)
+            search = _Searches(self, gray, gaze_at(index) if gaze_at is not None else None)
             for ref in self.refs:
                 n = ref.reference.name
-                status, count_in, search = self._step(ref, states[n], gray, prev, search)
+                status, count_in = self._step(ref, states[n], gray, prev, search)
                 st[n][k], inl[n][k] = status, count_in
                 if states[n].h is not None and status != LOST:
                     hs[n][k] = states[n].h
@@ -120,8 +195,7 @@ class AnchorTracker:
 
     # ------------------------------------------------------------------ per frame
     def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-              prev: NDArray[np.uint8] | None,
-              search: Features | None) -> tuple[int, int, Features | None]:
+              prev: NDArray[np.uint8] | None, search: _Searches) -> tuple[int, int]:
         cfg = self.cfg
         tracked = 0
         if s.h is not None and prev is not None and len(s.raw):
@@ -132,21 +206,41 @@ class AnchorTracker:
         if s.h is not None and (weak or s.since_anchor >= cfg.anchor_interval):
             est = self._anchor(ref, s, gray)
             if est:
-                return REGISTERED, est.inliers, search
+                return REGISTERED, est.inliers
             if not weak:
-                return TRACKED, tracked, search
+                return TRACKED, tracked
             s.h = None
-        if s.h is None and s.since_search >= cfg.search_interval:
-            s.since_search = 0
-            if search is None:
-                search = detect(gray, cfg.frame_features, None, cfg.search_scale)
-            est = self._register(ref, s, gray, search)
+            s.since_search = cfg.search_max_interval  # search again at once
+        if s.h is None and self._search_due(s):
+            s.since_search, s.motion_at_search = 0, self.gate.total
+            s.sharpness_at_search = self.gate.sharpness
+            est = self._search(ref, s, gray, search)
             if est:
                 self._anchor(ref, s, gray)  # refine at full resolution where possible
-                return REGISTERED, est.inliers, search
+                return REGISTERED, est.inliers
         if s.h is None:
-            return LOST, 0, search
-        return TRACKED, tracked, search
+            return LOST, 0
+        return TRACKED, tracked
+
+    def _search_due(self, s: _State) -> bool:
+        cfg = self.cfg
+        if s.since_search < cfg.search_interval:
+            return False
+        moved = self.gate.total - s.motion_at_search >= cfg.search_motion * self.camera.width
+        sharper = self.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
+        return moved or sharper or s.since_search >= cfg.search_max_interval
+
+    def _search(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                search: _Searches) -> Estimate:
+        pts, desc = search.orb()
+        q, t = ref.orb.match(desc, self.cfg.orb_ratio)
+        est = self._accept(ref, s, gray, pts[q], ref.orb.points[t])
+        if est:
+            return est
+        window = search.window()
+        if window is None:
+            return est
+        return self._register(ref, s, gray, window)
 
     def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
                ref: PreparedReference) -> int:
@@ -186,19 +280,25 @@ class AnchorTracker:
         x0, y0, x1, y1 = box
         area = (x1 - x0) * (y1 - y0)
         scale = float(min(1.0, np.sqrt(420.0 * 420.0 * self._px**2 / max(area, 1))))
-        feats = detect(gray[y0:y1, x0:x1], self.cfg.frame_features, None, scale)
+        feats = detect(gray[y0:y1, x0:x1], self.cfg.frame_features, None, scale,
+                       self.cfg.sift_contrast)
         feats = Features(feats.points + [x0, y0], feats.descriptors)
         return self._register(ref, s, gray, feats)
 
     def _register(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                   feats: Features) -> Estimate:
+        q, t = ref.index.match(feats, self.cfg.ratio)
+        return self._accept(ref, s, gray, feats.points[q], ref.index.features.points[t])
+
+    def _accept(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                frame_pts: Array, ref_pts: Array) -> Estimate:
+        """Estimate ``ref_from_undistorted`` from matches; on success take it and seed."""
         cfg = self.cfg
-        q, t = ref.index.match(feats, cfg.ratio)
-        if len(q) < cfg.min_inliers:
-            return Estimate(None, 0, len(q), "too few matches")
-        und = self.camera.undistorted_from_raw(feats.points[q], self.p)
+        if len(frame_pts) < cfg.min_inliers:
+            return Estimate(None, 0, len(frame_pts), "too few matches")
+        und = self.camera.undistorted_from_raw(frame_pts, self.p)
         finite = np.isfinite(und).all(axis=1)
-        est, _ = estimate(und[finite], ref.index.features.points[t[finite]], cfg.ransac_px * self._px,
+        est, _ = estimate(und[finite], ref_pts[finite], cfg.ransac_px * self._px,
                           cfg.min_inliers, cfg.min_inlier_ratio)
         if est:
             est = self._validated(est, ref)

@@ -23,6 +23,14 @@ class TrackerConfig:
     """Scale of the frame for whole-frame searches; SIFT at 640x360 costs a quarter (ratio)."""
     ratio: float = 0.8
     """Lowe's ratio test on RootSIFT distances (ratio)."""
+    sift_contrast: float = 0.02
+    """SIFT contrast threshold; half of Lowe's 0.04 keeps dark, flat paintings (ratio)."""
+    orb_features: int = 3000
+    """ORB keypoints per frame for the fast whole-frame search (count)."""
+    orb_ratio: float = 0.8
+    """Ratio test on ORB Hamming distances (ratio)."""
+    gaze_window: float = 0.4
+    """Side of the window around the gaze searched with SIFT, as share of the width (share)."""
     # --- homography estimation and validation -----------------------------------
     ransac_px: float = 3.0
     """MAGSAC inlier threshold in undistorted frame pixels at 1280 px width (px)."""
@@ -39,7 +47,12 @@ class TrackerConfig:
     anchor_interval: int = 10
     """Frames between re-registrations against the reference (the thesis's m-frames)."""
     search_interval: int = 3
-    """Frames between whole-frame searches for a reference that is not located."""
+    """Fewest frames between searches for a reference that is not located (frames)."""
+    search_max_interval: int = 15
+    """Most frames between searches, even when the view has not changed (frames)."""
+    search_motion: float = 0.03
+    """View motion since the last failed search that calls for a new one, as share of
+    the frame width (share); a still view that showed nothing shows nothing new."""
     track_points: int = 160
     """Corners tracked per reference (count)."""
     min_tracked: int = 24

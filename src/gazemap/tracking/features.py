@@ -32,15 +32,16 @@ def _rootsift(desc: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def detect(gray: NDArray[np.uint8], n_features: int, mask: NDArray[np.uint8] | None = None,
-           scale: float = 1.0) -> Features:
+           scale: float = 1.0, contrast: float = 0.02) -> Features:
     """RootSIFT features of ``gray``; ``scale`` < 1 detects on a reduced copy and reports
-    positions in the original image's pixels."""
+    positions in the original image's pixels.  ``contrast`` is SIFT's contrast threshold;
+    half of Lowe's 0.04 keeps the features of dark and low-contrast paintings."""
     img, m = gray, mask
     if scale != 1.0:
         size = (max(8, int(round(gray.shape[1] * scale))), max(8, int(round(gray.shape[0] * scale))))
         img = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
         m = None if mask is None else cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
-    sift = cv2.SIFT_create(nfeatures=n_features)
+    sift = cv2.SIFT_create(nfeatures=n_features, contrastThreshold=contrast)
     kps, desc = sift.detectAndCompute(img, m)
     if desc is None or not kps:
         return Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
@@ -84,3 +85,34 @@ def match(flann: cv2.FlannBasedMatcher, query: Features, n_train: int,
     _, first = np.unique(ta[order], return_index=True)  # keep the best match per ref point
     keep = order[first]
     return qa[keep], ta[keep]
+
+
+def detect_orb(gray: NDArray[np.uint8], n_features: int,
+               mask: NDArray[np.uint8] | None = None) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
+    """ORB keypoints (N, 2) and binary descriptors (N, 32): a fast whole-frame search."""
+    orb = cv2.ORB_create(nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=10)
+    kps, desc = orb.detectAndCompute(gray, mask)
+    if desc is None or not kps:
+        return np.zeros((0, 2)), np.zeros((0, 32), np.uint8)
+    return np.array([k.pt for k in kps], np.float64), desc
+
+
+class OrbIndex:
+    """A reference's ORB features for whole-frame searches (brute-force Hamming)."""
+
+    def __init__(self, points: NDArray[np.float64], descriptors: NDArray[np.uint8]):
+        self.points, self.descriptors = points, descriptors
+        self._bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+
+    def match(self, desc: NDArray[np.uint8], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        empty = np.zeros(0, np.intp)
+        if len(desc) < 2 or len(self.descriptors) < 2:
+            return empty, empty
+        knn = self._bf.knnMatch(desc, self.descriptors, k=2)
+        pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn
+                 if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+        if not pairs:
+            return empty, empty
+        arr = np.array(pairs, np.intp)
+        _, first = np.unique(arr[:, 1], return_index=True)
+        return arr[first, 0], arr[first, 1]

@@ -1,0 +1,90 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gazemap.errors import FormatError
+from gazemap.mapping.aoi import AOI, load_aois, whole_image_aoi
+from gazemap.mapping.engine import _located_positions
+from gazemap.tracking.homography import apply, estimate, plausible
+
+
+def test_whole_image_aoi_is_pixel_centre_normalization():
+    a = whole_image_aoi("p", 200, 100)
+    uv = a.coords(np.array([[-0.5, -0.5], [199.5, 99.5], [49.5, 24.5], [0.0, 0.0]]))
+    np.testing.assert_allclose(uv, [[0, 0], [1, 1], [0.25, 0.25], [0.5 / 200, 0.5 / 100]], atol=1e-9)
+
+
+def test_quadrilateral_aoi_coordinates_are_perspective():
+    # a trapezoid: the midpoint of the unit square is where the diagonals cross
+    a = AOI("t", "r", [[0, 0], [100, 0], [80, 50], [20, 50]])
+    uv = a.coords(np.array([[50.0, 31.25]]))
+    np.testing.assert_allclose(uv, [[0.5, 0.5]], atol=1e-9)
+    assert AOI.inside(a.coords(np.array([[50.0, 10.0], [5.0, 45.0]]))).tolist() == [True, False]
+
+
+def test_aoi_rejects_wrong_corner_order():
+    with pytest.raises(ValueError, match="convex"):
+        AOI("x", "r", [[0, 0], [0, 10], [10, 10], [10, 0]])  # counter-clockwise
+
+
+def test_load_aois(tmp_path):
+    f = tmp_path / "a.json"
+    f.write_text(json.dumps({"aois": [{"name": "a", "corners": [[0, 0], [9, 0], [9, 9], [0, 9]]}]}))
+    assert load_aois(f, ["ref"])[0]["reference"] == "ref"
+    with pytest.raises(FormatError, match="must name its reference"):
+        load_aois(f, ["r1", "r2"])
+    f.write_text(json.dumps({"aois": [{"name": "a", "reference": "zz",
+                                       "corners": [[0, 0], [9, 0], [9, 9], [0, 9]]}]}))
+    with pytest.raises(FormatError, match="unknown reference"):
+        load_aois(f, ["r1"])
+    f.write_text(json.dumps({"aois": [{"name": "a", "corners": [[0, 0], [9, 0]]}]}))
+    with pytest.raises(FormatError, match="four"):
+        load_aois(f, ["r1"])
+    f.write_text("[1, 2")
+    with pytest.raises(FormatError, match="JSON"):
+        load_aois(f, ["r1"])
+
+
+def test_estimate_recovers_a_known_homography():
+    rng = np.random.default_rng(0)
+    ref_from_frame = np.array([[1.2, 0.1, -30.0], [-0.05, 0.9, 12.0], [1e-4, -2e-4, 1.0]])
+    src = rng.uniform(0, 600, size=(200, 2))
+    dst = apply(ref_from_frame, src)
+    dst[:40] += rng.uniform(-80, 80, size=(40, 2))  # outliers
+    est, inl = estimate(src, dst, 2.0, 10, 0.2)
+    assert est.ok and est.inliers >= 155 and not inl[:40].all()
+    np.testing.assert_allclose(apply(est.h, src[40:]), dst[40:], atol=1e-3)
+
+
+def test_failed_estimate_is_a_value_with_a_reason():
+    est, _ = estimate(np.zeros((3, 2)), np.zeros((3, 2)), 2.0, 10, 0.2)
+    assert not est and est.reason == "too few matches"
+
+
+@pytest.mark.parametrize("h, why", [
+    (np.diag([1.0, 1.0, 1.0]), ""),
+    (np.diag([-1.0, 1.0, 1.0]), "outline mirrored"),
+    (np.diag([0.01, 0.01, 1.0]), "outline too small"),
+    (np.array([[1.0, 0, 0], [0, 1.0, 0], [-0.01, 0, 1.0]]), "reference straddles the horizon"),
+    (np.array([[1.0, 0, 0], [0, 1.0, 0], [0.02, 0, 1.0]]), "view too oblique"),
+    (np.array([[1.0, 0, 0], [0, 1.0, 0], [0.0019, 0, 1.0]]), ""),
+])
+def test_plausibility_rules(h, why):
+    assert plausible(h, (400, 300), 1280, 0.02, 8.0) == why
+
+
+def test_gaze_is_blended_from_the_frames_around_it():
+    # frame k translates by (10 k, 0): a sample 30 % of the way from frame 2 to 3
+    hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(5)])
+    und = np.array([[100.0, 50.0], [100.0, 50.0], [100.0, 50.0]])
+    i0, i1 = np.array([2, 0, 3]), np.array([3, 1, 4])
+    w = np.array([0.3, 0.0, 0.6])
+    hs_missing = hs.copy()
+    hs_missing[4] = np.nan
+    out = _located_positions(hs_missing, 0, i0, i1, w, und, np.array([True, True, True]))
+    np.testing.assert_allclose(out[0], [123.0, 50.0])
+    np.testing.assert_allclose(out[1], [100.0, 50.0])
+    assert np.isnan(out[2]).all()  # nearer frame 4 is not located

@@ -1,0 +1,170 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from gazemap import open_recording
+from gazemap.errors import CancelledError, ConfigError
+from gazemap.mapping import AOI, keyframe_setup, map_recording, write_result
+from gazemap.references import load_reference
+from gazemap.synth.score import score_mapping
+
+GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "reference", "ref_x",
+                "ref_y", "confidence"]
+
+
+@pytest.fixture(scope="module")
+def small(render):
+    return render("calm", seconds=3.0, size=(640, 360), seed=5)
+
+
+def _refs(rec_dir):
+    return [load_reference(p) for p in sorted((rec_dir / "references").glob("*.png"))]
+
+
+@pytest.fixture(scope="module")
+def mapped(small):
+    refs = _refs(small)
+    return map_recording(open_recording(small), refs), refs
+
+
+def test_maps_calm_clip_against_truth(small, mapped):
+    result, refs = mapped
+    s = score_mapping(small, result.gaze, result.per_reference, {r.name: r.size[0] for r in refs})
+    assert s["f1"] >= 0.95
+    assert s["located"] >= 0.9
+    assert s["median_err_pct"] <= 0.6
+    assert s["false_visible"] < 0.01
+
+
+def test_one_row_per_input_sample_in_input_order(small, mapped):
+    result, _ = mapped
+    rec = open_recording(small)
+    assert list(result.gaze.columns) == GAZE_COLUMNS
+    np.testing.assert_array_equal(result.gaze["timestamp"], rec.gaze.timestamps)
+    assert set(result.gaze["status"]) <= {"mapped", "not_visible", "occluded", "low_confidence",
+                                          "outside_video"}
+    low = rec.gaze.confidence < 0.6
+    assert (result.gaze["status"][low] == "low_confidence").all()
+    hits = result.gaze["aoi"].fillna("") != ""
+    assert (result.gaze["status"][hits] == "mapped").all()
+
+
+def test_whole_image_aoi_coordinates_follow_the_pixel_centre_rule(mapped):
+    result, refs = mapped
+    g = result.gaze[result.gaze["status"] == "mapped"].dropna(subset=["aoi_x"])
+    sizes = {r.name: r.size for r in refs}
+    w = g["reference"].map(lambda n: sizes[n][0]).to_numpy()
+    np.testing.assert_allclose(g["aoi_x"], (g["ref_x"] + 0.5) / w, atol=1e-9)
+
+
+def test_outputs_and_round_trip(tmp_path, mapped):
+    result, refs = mapped
+    out = write_result(result, tmp_path / "out")
+    back = pd.read_csv(out / "gaze.csv", keep_default_na=False)
+    assert list(back.columns) == GAZE_COLUMNS and len(back) == len(result.gaze)
+    for r in refs:
+        per = pd.read_csv(out / r.name / "gaze.csv")
+        assert list(per.columns) == ["timestamp", "frame", "visible", "x", "y"]
+        hom = pd.read_csv(out / r.name / "homographies.csv")
+        assert list(hom.columns[:4]) == ["frame", "timestamp", "status", "inliers"]
+        assert [c for c in hom.columns[4:]] == [f"h{i}{j}" for i in range(3) for j in range(3)]
+    run = json.loads((out / "run.json").read_text())
+    assert sum(run["status_counts"].values()) == len(result.gaze)
+    assert "timings" in run and "config" in run and run["method"] == "anchor"
+    assert not list(tmp_path.glob(".*part"))
+
+
+def test_section_restricts_the_job(small):
+    rec = open_recording(small)
+    refs = _refs(small)
+    res = map_recording(rec, refs, frames=(20, 50))
+    inside = res.gaze["status"] != "outside_video"
+    t = res.gaze["timestamp"]
+    assert (t[inside] >= rec.frame_times[20] - 0.02).all() and (t[inside] <= rec.frame_times[49] + 0.02).all()
+    assert (~inside).sum() > 0 and inside.sum() > 0
+    assert len(res.homographies[refs[0].name]) == 30
+
+
+def test_cache_makes_a_second_run_reuse_results(small, tmp_path):
+    rec = open_recording(small)
+    refs = _refs(small)
+    first = map_recording(rec, refs, cache_dir=tmp_path)
+    aoi = AOI("left half", refs[0].name, [[0, 0], [refs[0].size[0] / 2, 0],
+                                           [refs[0].size[0] / 2, refs[0].size[1]], [0, refs[0].size[1]]])
+    second = map_recording(rec, refs, [aoi], cache_dir=tmp_path)
+    assert first.run["chunks_from_cache"] == 0 and second.run["chunks_from_cache"] == 1
+    for r in refs:
+        pd.testing.assert_frame_equal(first.homographies[r.name], second.homographies[r.name])
+    assert set(second.gaze["aoi"].fillna("")) <= {"", "left half"}
+
+
+def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
+    rec = open_recording(small)
+    key = json.loads((small / "truth" / "keyframe_aois.json").read_text())
+    ref, aois = keyframe_setup(rec, key["keyframe"], key["aois"])
+    assert ref.name == f"keyframe_{key['keyframe']}" and len(aois) == len(key["aois"])
+    res = map_recording(rec, [ref], aois)
+    truth = pd.read_csv(small / "truth" / "gaze.csv", keep_default_na=False)
+    names = {a.name for a in aois}
+    conf = res.gaze["confidence"] >= 0.6
+    t_aoi = truth["aoi"].where(truth["aoi"].isin(names), "")
+    pred = res.gaze["aoi"].fillna("")
+    agree = (pred == t_aoi)[conf].mean()
+    assert agree >= 0.9
+    both = conf & (pred != "") & (pred == t_aoi)
+    du = np.abs(res.gaze["aoi_x"][both] - truth["aoi_x"][both].astype(float))
+    assert np.median(du) < 0.01
+
+
+def test_cancel_stops_cleanly(small, tmp_path):
+    with pytest.raises(CancelledError):
+        map_recording(open_recording(small), _refs(small)[:1], cancel=lambda: True,
+                      cache_dir=tmp_path / "cache")
+    assert not list((tmp_path / "cache").rglob("*.npz"))
+
+
+def test_bad_arguments(small):
+    rec = open_recording(small)
+    with pytest.raises(ConfigError):
+        map_recording(rec, [])
+    with pytest.raises(ConfigError):
+        map_recording(rec, _refs(small)[:1], frames=(50, 20))
+
+
+def test_cli_map_and_errors(small, tmp_path):
+    ref = sorted((small / "references").glob("*.png"))[0]
+    run = [sys.executable, "-m", "gazemap.cli", "map", str(small), "--no-cache"]
+    ok = subprocess.run(run + ["--reference", str(ref), "--out", str(tmp_path / "o"),
+                               "--start", "0.5", "--end", "1.5"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "o" / ref.stem / "homographies.csv").is_file()
+    bad = subprocess.run(run + ["--reference", str(tmp_path / "none.png"), "--out",
+                                str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "none.png" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    aois = tmp_path / "a.json"
+    aois.write_text('{"aois": [{"name": "a", "corners": [[0, 0], [1, 1]]}]}')
+    bad = subprocess.run(run + ["--reference", str(ref), "--aois", str(aois), "--out",
+                                str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "a.json" in bad.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_people_in_front_are_reported_as_occluded(render):
+    rec_dir = render("crowd", seconds=5.0, size=(640, 360), seed=1)
+    refs = _refs(rec_dir)
+    res = map_recording(open_recording(rec_dir), refs)
+    truth = pd.read_csv(rec_dir / "truth" / "gaze.csv", keep_default_na=False)
+    conf = res.gaze["confidence"] >= 0.6
+    on_person = conf & (truth["surface"] == "person") & (truth["hidden_aoi"] != "")
+    assert on_person.sum() >= 10
+    status = res.gaze["status"][on_person]
+    assert (status == "mapped").mean() <= 0.1  # no AOI hit on a person
+    assert (status == "occluded").mean() >= 0.4  # reported as hidden where it is located
+    on_painting = conf & (truth["aoi"] != "")
+    assert (res.gaze["status"][on_painting] == "occluded").mean() <= 0.1
