@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -263,10 +264,7 @@ class CameraModel:
 
     def _fisheye_theta_max(self) -> float:
         """Largest theta up to which theta_d(theta) rises (the lens model's valid range)."""
-        theta = np.linspace(0.0, np.pi, 20001)
-        _, dpoly = self._theta_d(theta)
-        bad = np.nonzero(dpoly <= 0)[0]
-        return float(theta[bad[0] - 1]) if bad.size else float(np.pi)
+        return _theta_max(tuple(self.dist_coeffs.tolist()))
 
     def _fisheye_rays(self, pts: Array) -> Array:
         dist = self._pixel_to_plane(pts)
@@ -351,6 +349,16 @@ class CameraModel:
             dx = (fy[:, 1] * f0[:, 0] - fy[:, 0] * f0[:, 1]) / det
             dy = (-fx[:, 1] * f0[:, 0] + fx[:, 0] * f0[:, 1]) / det
         return np.nan_to_num(np.column_stack([dx, dy]))
+
+
+@lru_cache(maxsize=64)
+def _theta_max(coeffs: tuple[float, ...]) -> float:
+    k1, k2, k3, k4 = coeffs
+    theta = np.linspace(0.0, np.pi, 20001)
+    t2 = theta * theta
+    dpoly = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+    bad = np.nonzero(dpoly <= 0)[0]
+    return float(theta[bad[0] - 1]) if bad.size else float(np.pi)
 
 
 def _solve_monotone(func: Any, target: Array, upper: float) -> Array:

@@ -1,25 +1,51 @@
-"""``make demo``: synthesize a small gallery recording and run the main job on it."""
+"""``make demo``: synthesize a gallery recording, map its gaze, print the accuracy."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
+import pandas as pd
+
 from .cli import main as cli
 
 
+def _accuracy(rec: Path, out: Path) -> None:
+    from .references import load_reference
+    from .synth.score import score_mapping
+
+    refs = sorted((rec / "references").glob("*.png"))
+    gaze = pd.read_csv(out / "gaze.csv", keep_default_na=False)
+    gaze["aoi"] = gaze["aoi"].astype(str)
+    per = {p.stem: pd.read_csv(out / p.stem / "gaze.csv") for p in refs}
+    widths = {p.stem: load_reference(p).size[0] for p in refs}
+    s = score_mapping(rec, gaze, per, widths)
+    print("\naccuracy against the synthetic truth (samples with confidence >= 0.6):")
+    print(f"  AOI hits: F1 {s['f1']:.3f} (precision {s['precision']:.3f}, recall {s['recall']:.3f})")
+    print(f"  samples on a painting located: {s['located']:.1%}")
+    print(f"  location error: median {s['median_err_pct']:.2f} %, 95th percentile "
+          f"{s['p95_err_pct']:.2f} % of the reference width")
+    print(f"  reference reported visible while out of view: {s['false_visible']:.2%} of samples")
+
+
 def run(out: Path) -> int:
-    rec = out / "recording"
-    steps = [
-        ["synth", str(rec), "--scene", "calm", "--seconds", "10", "--size", "1280x720"],
-        ["info", str(rec)],
-    ]
-    for step in steps:
+    rec, mapped = out / "recording", out / "mapped"
+    steps = [["synth", str(rec), "--scene", "calm", "--seconds", "10", "--size", "1280x720"]]
+    for step in steps + [["info", str(rec)]]:
+        if step[0] == "synth" and (rec / "truth" / "gaze.csv").is_file():
+            continue  # rendered by an earlier demo
         print(f"\n$ gazemap {' '.join(step)}", flush=True)
-        code = cli(step)
-        if code:
-            return code
-    print(f"\ndemo outputs are in {out.resolve()}")
+        if cli(step):
+            return 2
+    refs = sorted(str(p) for p in (rec / "references").glob("*.png"))
+    step = ["map", str(rec), *sum((["--reference", r] for r in refs), []), "--out", str(mapped),
+            "--cache-dir", str(out / "cache")]
+    print(f"\n$ gazemap map {rec} --reference ... ({len(refs)} paintings) --out {mapped}", flush=True)
+    if cli(step):
+        return 2
+    _accuracy(rec, mapped)
+    print(f"\ndemo outputs are in {out.resolve()}: the recording with its truth in "
+          f"{rec.name}/, the mapping in {mapped.name}/ (gaze.csv, one folder per reference)")
     return 0
 
 

@@ -158,7 +158,7 @@ def calm(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     path = _standing(5.0, 4.6)
     order = list(rng.permutation(5))
     plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
-                 (60.0, 110.0))
+                 (35.0, 70.0))
     return Scene("calm", room, plan, path, exposure_drift=0.05)
 
 

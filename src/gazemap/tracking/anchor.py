@@ -24,6 +24,7 @@ detected on the raw frame and their coordinates undistorted (no frame is remappe
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -60,7 +61,7 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
     mask = None
     if ref.mask is not None:
         mask = cv2.resize(ref.mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
-    orb_pts, orb_desc = detect_orb(small, 2 * config.reference_features, mask)
+    orb_pts, orb_desc = detect_orb(small, config.orb_reference_features, mask)
     orb = OrbIndex((orb_pts + 0.5) / scale - 0.5, orb_desc)
     w, h = ref.size
     t = np.linspace(0, 1, 9)[:-1]
@@ -111,6 +112,8 @@ class _State:
     since_search: int = 10**9
     motion_at_search: float = -1e18
     sharpness_at_search: float = 0.0
+    since_window: int = 10**9
+    motion_at_window: float = -1e18
 
 
 @dataclass
@@ -176,10 +179,12 @@ class AnchorTracker:
         inl = {n: np.zeros(count, np.int32) for n in names}
         states = {n: _State() for n in names}
         self.gate = MotionGate(self.camera.width, self.camera.height)
+        history: deque[NDArray[np.uint8]] = deque(maxlen=self.cfg.backfill_frames + 1)
         prev = None
         for index, frame in frames:
             k = index - start
             gray = np.ascontiguousarray(frame)
+            history.append(gray)
             self.gate.update(gray)
             search = _Searches(self, gray, gaze_at(index) if gaze_at is not None else None)
             for ref in self.refs:
@@ -188,10 +193,28 @@ class AnchorTracker:
                 st[n][k], inl[n][k] = status, count_in
                 if states[n].h is not None and status != LOST:
                     hs[n][k] = states[n].h
+                if status == REGISTERED and k > 0 and st[n][k - 1] == LOST:
+                    self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
             prev = gray
             if on_frame is not None:
                 on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
         return ChunkResult(start, hs, st, inl)
+
+    def _backfill(self, ref: PreparedReference, s: _State, k: int,
+                  history: deque[NDArray[np.uint8]], hs: Array, st: NDArray[np.int8],
+                  inl: NDArray[np.int32]) -> None:
+        """Track a newly found reference backwards through the frames where it was
+        missed (motion blur while the head turned onto it, typically)."""
+        back = _State(s.h, s.raw.copy(), s.ref.copy(), np.zeros_like(s.raw))
+        frames = list(history)
+        for step in range(1, len(frames)):
+            j = k - step
+            if j < 0 or st[j] != LOST or back.h is None or len(back.raw) == 0:
+                return
+            count = self._track(back, frames[-step], frames[-step - 1], ref)
+            if count < self.cfg.min_tracked:
+                return
+            hs[j], st[j], inl[j] = back.h, TRACKED, count
 
     # ------------------------------------------------------------------ per frame
     def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
@@ -202,6 +225,7 @@ class AnchorTracker:
             tracked = self._track(s, prev, gray, ref)
         s.since_anchor += 1
         s.since_search += 1
+        s.since_window += 1
         weak = s.h is None or tracked < cfg.min_tracked
         if s.h is not None and (weak or s.since_anchor >= cfg.anchor_interval):
             est = self._anchor(ref, s, gray)
@@ -237,9 +261,14 @@ class AnchorTracker:
         est = self._accept(ref, s, gray, pts[q], ref.orb.points[t])
         if est:
             return est
+        cfg = self.cfg
+        moved = self.gate.total - s.motion_at_window >= cfg.window_motion * self.camera.width
+        if not (moved or s.since_window >= cfg.window_max_interval):
+            return est
         window = search.window()
         if window is None:
             return est
+        s.since_window, s.motion_at_window = 0, self.gate.total
         return self._register(ref, s, gray, window)
 
     def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
@@ -248,13 +277,18 @@ class AnchorTracker:
         win = (cfg.lk_window,) * 2
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
         guess = (s.raw + s.velocity).astype(np.float32)
-        nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(prev, gray, s.raw, guess.copy(), winSize=win,
-                                               maxLevel=cfg.lk_levels, criteria=crit,
-                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, prev, nxt, s.raw.copy(), winSize=win,
+        x0, y0, x1, y1 = self._crop(np.vstack([s.raw.reshape(-1, 2), guess.reshape(-1, 2)]),
+                                    margin=2.0 * cfg.lk_window)
+        off = np.array([x0, y0], np.float32)
+        a, b = prev[y0:y1, x0:x1], gray[y0:y1, x0:x1]
+        p0, g0 = s.raw - off, guess - off
+        nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, g0, winSize=win, maxLevel=cfg.lk_levels,
+                                               criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        back, ok2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, p0.copy(), winSize=win,
                                                 maxLevel=cfg.lk_levels, criteria=crit,
                                                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        fb = np.linalg.norm((back - s.raw).reshape(-1, 2), axis=1)
+        nxt = nxt + off
+        fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < cfg.fb_max_px)
         s.velocity = (nxt - s.raw)[good]
         s.raw, s.ref = nxt[good], s.ref[good]
@@ -269,6 +303,16 @@ class AnchorTracker:
         s.raw, s.ref, s.velocity = s.raw[inl], s.ref[inl], s.velocity[inl]
         s.h = est.h
         return est.inliers
+
+    def _crop(self, pts: NDArray[np.floating], margin: float) -> tuple[int, int, int, int]:
+        """Bounding box of points plus ``margin`` (and the flow's reach), in the frame."""
+        reach = margin * 2 ** self.cfg.lk_levels / 2
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        lo, hi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
+        x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+        x1 = min(self.camera.width, int(np.ceil(hi[0])) + 1)
+        y1 = min(self.camera.height, int(np.ceil(hi[1])) + 1)
+        return x0, y0, x1, y1
 
     # ------------------------------------------------------------------ registration
     def _anchor(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> Estimate:
@@ -339,21 +383,26 @@ class AnchorTracker:
         """Corners inside the reference's outline, with reference coordinates from s.h."""
         assert s.h is not None
         raw = self._outline_raw(ref, s.h)
-        mask = np.zeros(gray.shape, np.uint8)
         ok = np.isfinite(raw).all(axis=1)
-        if ok.sum() >= 3:
-            cv2.fillPoly(mask, [np.round(raw[ok]).astype(np.int32)], 255)
-            mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
+        s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
+        s.velocity = s.raw.copy()
+        if ok.sum() < 3:
+            return
+        x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillPoly(mask, [np.round(raw[ok] - [x0, y0]).astype(np.int32)], 255)
+        mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
         area = float(np.count_nonzero(mask))
         spacing = max(3.0, 0.5 * np.sqrt(area / self.cfg.track_points))
-        pts = cv2.goodFeaturesToTrack(gray, self.cfg.track_points, 0.005, spacing, mask=mask,
-                                      blockSize=5)
+        pts = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], self.cfg.track_points, 0.005, spacing,
+                                      mask=mask, blockSize=5)
         if pts is None:
-            s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
-            s.velocity = s.raw.copy()
             return
-        und = self.camera.undistorted_from_raw(pts.reshape(-1, 2).astype(np.float64), self.p)
+        pts = pts.reshape(-1, 2).astype(np.float64) + [x0, y0]
+        und = self.camera.undistorted_from_raw(pts, self.p)
         good = np.isfinite(und).all(axis=1)
-        s.raw = pts[good].astype(np.float32)
+        s.raw = pts[good].astype(np.float32).reshape(-1, 1, 2)
         s.ref = apply(s.h, und[good])
         s.velocity = np.zeros_like(s.raw)

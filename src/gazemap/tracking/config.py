@@ -27,10 +27,16 @@ class TrackerConfig:
     """SIFT contrast threshold; half of Lowe's 0.04 keeps dark, flat paintings (ratio)."""
     orb_features: int = 3000
     """ORB keypoints per frame for the fast whole-frame search (count)."""
+    orb_reference_features: int = 3000
+    """ORB keypoints per reference (count)."""
     orb_ratio: float = 0.8
     """Ratio test on ORB Hamming distances (ratio)."""
-    gaze_window: float = 0.4
+    gaze_window: float = 0.35
     """Side of the window around the gaze searched with SIFT, as share of the width (share)."""
+    window_motion: float = 0.08
+    """View motion that calls for a new SIFT search around the gaze (share of the width)."""
+    window_max_interval: int = 30
+    """Most frames between SIFT searches around the gaze (frames)."""
     # --- homography estimation and validation -----------------------------------
     ransac_px: float = 3.0
     """MAGSAC inlier threshold in undistorted frame pixels at 1280 px width (px)."""
@@ -65,6 +71,8 @@ class TrackerConfig:
     """Largest forward-backward disagreement of a tracked point (px)."""
     track_ransac_px: float = 2.0
     """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
+    backfill_frames: int = 30
+    """Frames a newly found reference is tracked back through, where it was missed (frames)."""
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
