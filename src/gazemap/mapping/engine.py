@@ -236,7 +236,7 @@ class _Job:
         g = self.rec.gaze
         idx = idx[g.confidence[idx] >= self.cfg.low_confidence]
         for ref in self.prepared:
-            h = hs[ref.reference.name]
+            h = hs.get(ref.reference.name)
             if h is None or idx.size == 0:
                 continue
             xy = apply(h, self.gaze_und[idx])

@@ -24,8 +24,9 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class OcclusionConfig:
-    radius: float = 0.03
-    """Half-size of the compared patch, as share of the frame width (share)."""
+    radius: float = 0.025
+    """Half-size of the compared patch, as share of the frame width (share); samples are
+    weighted by a Gaussian of half that radius around the gaze point."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -82,17 +83,23 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
                           - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)
     scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
     ref_vals = ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
-    return np.array([_similarity(a, b, config) for a, b in zip(frame_vals, ref_vals, strict=True)])
+    weight = np.exp(-0.5 * (off ** 2).sum(axis=1) / (0.5 * r) ** 2)
+    return np.array([_similarity(a, b, weight, config)
+                     for a, b in zip(frame_vals, ref_vals, strict=True)])
 
 
-def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], config: OcclusionConfig) -> float:
+def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
+                config: OcclusionConfig) -> float:
+    """Correlation of two patches, weighted towards the gaze point at their centre."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 0.3 * len(a):
         return 1.0  # too little of the patch on both images to judge
-    a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
-    sa, sb = float(a.std()), float(b.std())
+    w = weight[ok] / weight[ok].sum()
+    a, b = a[ok], b[ok]
+    a, b = a - (w * a).sum(), b - (w * b).sum()
+    sa, sb = float(np.sqrt((w * a * a).sum())), float(np.sqrt((w * b * b).sum()))
     if sb < config.flat_ref_std:
         return 0.0 if sa > config.busy_frame_std else 1.0
     if sa < 1e-3:
         return 0.0
-    return float((a * b).mean() / (sa * sb))
+    return float((w * a * b).sum() / (sa * sb))

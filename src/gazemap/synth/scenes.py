@@ -1,10 +1,12 @@
 """The synthetic scenes: rooms, viewing plans and conditions.
 
 =========  ==============================================================================
-calm       a viewer standing in a gallery looks at five paintings in turn, slow turns
+calm       a viewer standing in a gallery looks at five well-lit, textured paintings in
+           turn, with calm head turns (35-70 deg/s)
 fast       fast head turns (up to 300 deg/s) with motion blur, camera flashes, turning
            away to the floor and a bare wall, a dark low-texture painting
 crowd      a calm viewer while people keep walking between them and the paintings
+           (one of them the dark night photograph of a rocket launch)
 walk       a walk of >= 60 s along a 24 m wall with eight paintings seen obliquely,
            one of them low in contrast
 =========  ==============================================================================
@@ -154,7 +156,7 @@ def _gallery(names: list[str], seed: int, people: tuple[Person, ...] = ()) -> Ro
 
 # ------------------------------------------------------------------------ scenes
 def calm(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
-    room = _gallery(["astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry"], seed)
+    room = _gallery(["astronaut", "coffee", "chelsea", "coins", "immunohistochemistry"], seed)
     path = _standing(5.0, 4.6)
     order = list(rng.permutation(5))
     plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
@@ -197,7 +199,7 @@ def crowd(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     path = _standing(5.0, 4.6)
     order = [0, 1, 2, 1, 0, 2]
     plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
-                 (60.0, 110.0))
+                 (35.0, 70.0))
     return Scene("crowd", room, plan, path, exposure_drift=0.05)
 
 

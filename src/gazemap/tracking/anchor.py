@@ -50,6 +50,7 @@ class PreparedReference:
     index: ReferenceIndex
     orb: OrbIndex
     outline: Array  # (K, 2) points along the reference border, reference px
+    pyramid: list[NDArray[np.uint8]]  # grey reference at halving resolutions
 
 
 def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReference:
@@ -69,7 +70,34 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
     right = np.column_stack([np.full(8, w - 0.5), -0.5 + t * h])
     bottom = np.column_stack([w - 0.5 - t * w, np.full(8, h - 0.5)])
     left = np.column_stack([np.full(8, -0.5), h - 0.5 - t * h])
-    return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]))
+    pyramid = [gray]
+    while min(pyramid[-1].shape) >= 32 and len(pyramid) < 6:
+        pyramid.append(cv2.pyrDown(pyramid[-1]))
+    return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]),
+                             pyramid)
+
+
+def _extrapolate(later: list[Array]) -> Array | None:
+    """``ref_from_frame`` one frame before ``later[0]``, moving as from later[1] to later[0]."""
+    if len(later) < 2:
+        return later[0] if later else None
+    h0, h1 = later[0], later[1]
+    try:
+        step = np.linalg.inv(h1) @ h0  # frame j+1 -> frame j+2, taken as frame j -> j+1
+    except np.linalg.LinAlgError:
+        return None
+    h = h0 @ step
+    return h / h[2, 2]
+
+
+def _match_levels(img: NDArray[np.uint8], like: NDArray[np.uint8],
+                  sel: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """``img`` with the mean and spread of ``like`` over ``sel`` (exposure differences)."""
+    a = img[sel].astype(np.float32)
+    b = like[sel].astype(np.float32)
+    gain = b.std() / max(float(a.std()), 1e-3)
+    out = (img.astype(np.float32) - a.mean()) * gain + b.mean()
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 class MotionGate:
@@ -80,6 +108,7 @@ class MotionGate:
     def __init__(self, width: int, height: int, grid: int = 8):
         self.total = 0.0
         self.sharpness = 0.0
+        self.small: NDArray[np.uint8] | None = None
         self._size = (max(16, width // 4), max(16, height // 4))
         xs = np.linspace(0.1, 0.9, grid) * self._size[0]
         ys = np.linspace(0.1, 0.9, grid) * self._size[1]
@@ -87,9 +116,16 @@ class MotionGate:
         self._prev: NDArray[np.uint8] | None = None
         self._jump = 0.05 * width
 
+    def changed(self, since: NDArray[np.uint8] | None, level: float) -> bool:
+        """Whether the view differs from ``since`` by more than ``level`` grey levels."""
+        if since is None or self.small is None:
+            return True
+        return float(cv2.absdiff(self.small, since).mean()) > level
+
     def update(self, gray: NDArray[np.uint8]) -> None:
         small = cv2.resize(gray, self._size, interpolation=cv2.INTER_AREA)
         self.sharpness = float(cv2.Laplacian(small, cv2.CV_32F).var())
+        self.small = small
         if self._prev is not None:
             nxt, ok, _ = cv2.calcOpticalFlowPyrLK(self._prev, small, self._pts, None,
                                                   winSize=(15, 15), maxLevel=3)
@@ -114,6 +150,8 @@ class _State:
     sharpness_at_search: float = 0.0
     since_window: int = 10**9
     motion_at_window: float = -1e18
+    view_at_search: NDArray[np.uint8] | None = None
+    view_at_window: NDArray[np.uint8] | None = None
 
 
 @dataclass
@@ -194,7 +232,10 @@ class AnchorTracker:
                 if states[n].h is not None and status != LOST:
                     hs[n][k] = states[n].h
                 if status == REGISTERED and k > 0 and st[n][k - 1] == LOST:
-                    self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
+                    filled = self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
+                    if on_frame is not None:
+                        for j in filled:  # let the caller see the frames now located
+                            on_frame(start + j, history[j - k - 1], {n: hs[n][j]})
             prev = gray
             if on_frame is not None:
                 on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
@@ -202,19 +243,32 @@ class AnchorTracker:
 
     def _backfill(self, ref: PreparedReference, s: _State, k: int,
                   history: deque[NDArray[np.uint8]], hs: Array, st: NDArray[np.int8],
-                  inl: NDArray[np.int32]) -> None:
-        """Track a newly found reference backwards through the frames where it was
-        missed (motion blur while the head turned onto it, typically)."""
+                  inl: NDArray[np.int32]) -> list[int]:
+        """Locate a newly found reference backwards through the frames where it was
+        missed (motion blur while the head turned onto it, typically); returns them.
+
+        Each earlier frame is tracked from the later one; where the blur defeats that,
+        the reference is aligned directly, from the homography extrapolated at the
+        motion of the two later frames."""
         back = _State(s.h, s.raw.copy(), s.ref.copy(), np.zeros_like(s.raw))
         frames = list(history)
+        filled: list[int] = []
+        later: list[Array] = [s.h] if s.h is not None else []
         for step in range(1, len(frames)):
             j = k - step
-            if j < 0 or st[j] != LOST or back.h is None or len(back.raw) == 0:
-                return
-            count = self._track(back, frames[-step], frames[-step - 1], ref)
+            if j < 0 or st[j] != LOST or not later:
+                break
+            count = self._track(back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
             if count < self.cfg.min_tracked:
-                return
+                back.h = _extrapolate(later)
+                if back.h is None or not self._refine(ref, back, frames[-step - 1], levels=3):
+                    break
+                count = len(back.raw)
+            assert back.h is not None
             hs[j], st[j], inl[j] = back.h, TRACKED, count
+            later.insert(0, back.h)
+            filled.append(j)
+        return filled
 
     # ------------------------------------------------------------------ per frame
     def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
@@ -237,7 +291,7 @@ class AnchorTracker:
             s.since_search = cfg.search_max_interval  # search again at once
         if s.h is None and self._search_due(s):
             s.since_search, s.motion_at_search = 0, self.gate.total
-            s.sharpness_at_search = self.gate.sharpness
+            s.sharpness_at_search, s.view_at_search = self.gate.sharpness, self.gate.small
             est = self._search(ref, s, gray, search)
             if est:
                 self._anchor(ref, s, gray)  # refine at full resolution where possible
@@ -252,7 +306,8 @@ class AnchorTracker:
             return False
         moved = self.gate.total - s.motion_at_search >= cfg.search_motion * self.camera.width
         sharper = self.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
-        return moved or sharper or s.since_search >= cfg.search_max_interval
+        changed = self.gate.changed(s.view_at_search, cfg.search_change)
+        return moved or sharper or changed or s.since_search >= cfg.search_max_interval
 
     def _search(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                 search: _Searches) -> Estimate:
@@ -263,12 +318,14 @@ class AnchorTracker:
             return est
         cfg = self.cfg
         moved = self.gate.total - s.motion_at_window >= cfg.window_motion * self.camera.width
-        if not (moved or s.since_window >= cfg.window_max_interval):
+        changed = self.gate.changed(s.view_at_window, cfg.search_change)
+        if not (moved or changed or s.since_window >= cfg.window_max_interval):
             return est
         window = search.window()
         if window is None:
             return est
         s.since_window, s.motion_at_window = 0, self.gate.total
+        s.view_at_window = self.gate.small
         return self._register(ref, s, gray, window)
 
     def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
@@ -348,8 +405,93 @@ class AnchorTracker:
             est = self._validated(est, ref)
         if est:
             s.h, s.since_anchor = est.h, 0
-            self._seed(ref, s, gray)
+            if not self._refine(ref, s, gray):
+                self._seed(ref, s, gray)
         return est
+
+    def _refine(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                levels: int = 2) -> bool:
+        """Align the reference, warped into the frame by ``s.h``, to the frame with
+        Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
+        On success ``s.h`` is re-estimated from them and they become the tracked points."""
+        assert s.h is not None
+        raw = self._outline_raw(ref, s.h)
+        ok = np.isfinite(raw).all(axis=1)
+        if ok.sum() < 3:
+            return False
+        x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)
+        if x1 - x0 < 24 or y1 - y0 < 24:
+            return False
+        mx, my = self._ref_maps(s.h, x0, y0, x1, y1)
+        step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
+        level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
+                            len(ref.pyramid) - 1))
+        f = 2.0**level
+        src = ref.pyramid[level]
+        warped = cv2.remap(src, ((mx + 0.5) / f - 0.5).astype(np.float32),
+                           ((my + 0.5) / f - 0.5).astype(np.float32), cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        w, h = ref.reference.size
+        inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < h - 2)).astype(np.uint8) * 255
+        inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
+        crop = gray[y0:y1, x0:x1]
+        if np.count_nonzero(inside) < 400:
+            return False
+        sel = inside > 0
+        warped = _match_levels(warped, crop, sel)
+        area = float(np.count_nonzero(sel))
+        spacing = max(3.0, 0.5 * np.sqrt(area / self.cfg.track_points))
+        pts = cv2.goodFeaturesToTrack(warped, self.cfg.track_points, 0.005, spacing, mask=inside,
+                                      blockSize=5)
+        if pts is None or len(pts) < self.cfg.min_inliers:
+            return False
+        win = (self.cfg.lk_window,) * 2
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
+        nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(warped, crop, pts, None, winSize=win,
+                                               maxLevel=levels, criteria=crit)
+        back, ok2, _ = cv2.calcOpticalFlowPyrLK(crop, warped, nxt, None, winSize=win,
+                                                maxLevel=levels, criteria=crit)
+        fb = np.linalg.norm((back - pts).reshape(-1, 2), axis=1)
+        good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < 0.5)
+        if good.sum() < self.cfg.min_inliers:
+            return False
+        p = pts.reshape(-1, 2)[good]
+        ref_xy = np.column_stack([cv2.remap(mx, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
+                                            cv2.INTER_LINEAR).ravel(),
+                                  cv2.remap(my, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
+                                            cv2.INTER_LINEAR).ravel()])
+        frame_raw = nxt.reshape(-1, 2)[good] + [x0, y0]
+        und = self.camera.undistorted_from_raw(frame_raw, self.p)
+        fin = np.isfinite(und).all(axis=1)
+        est, inl = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px,
+                            self.cfg.min_inliers, 0.5)
+        if est:
+            est = self._validated(est, ref)
+        if not est:
+            return False
+        s.h = est.h
+        keep = np.nonzero(fin)[0][inl]
+        s.raw = frame_raw[keep].astype(np.float32).reshape(-1, 1, 2)
+        s.ref = ref_xy[keep]
+        s.velocity = np.zeros_like(s.raw)
+        return True
+
+    def _ref_maps(self, h: Array, x0: int, y0: int, x1: int, y1: int,
+                  step: int = 8) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Reference pixel of every raw pixel of a crop, from a coarse grid (smooth)."""
+        gx = np.arange(x0, x1 + step, step, dtype=np.float64)
+        gy = np.arange(y0, y1 + step, step, dtype=np.float64)
+        xx, yy = np.meshgrid(gx, gy)
+        ref = apply(h, self.camera.undistorted_from_raw(np.column_stack([xx.ravel(), yy.ravel()]),
+                                                        self.p))
+        ref = np.nan_to_num(ref, nan=-1e4).reshape(len(gy), len(gx), 2).astype(np.float32)
+        # the coarse grid's nodes sit at crop pixels 0, step, 2*step...; sample it there
+        fx = (np.arange(x1 - x0, dtype=np.float32) / step)
+        fy = (np.arange(y1 - y0, dtype=np.float32) / step)
+        mxg, myg = np.meshgrid(fx, fy)
+        mx = cv2.remap(ref[..., 0], mxg, myg, cv2.INTER_LINEAR)
+        my = cv2.remap(ref[..., 1], mxg, myg, cv2.INTER_LINEAR)
+        return mx, my
 
     def _validated(self, est: Estimate, ref: PreparedReference) -> Estimate:
         assert est.h is not None

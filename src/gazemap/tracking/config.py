@@ -59,6 +59,9 @@ class TrackerConfig:
     search_motion: float = 0.03
     """View motion since the last failed search that calls for a new one, as share of
     the frame width (share); a still view that showed nothing shows nothing new."""
+    search_change: float = 4.0
+    """Mean grey-level change of the (quarter-size) view since the last failed search
+    that calls for a new one: someone walked away, a flash ended (grey levels)."""
     track_points: int = 160
     """Corners tracked per reference (count)."""
     min_tracked: int = 24
