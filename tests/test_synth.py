@@ -158,3 +158,15 @@ def test_bad_options_and_progress(tmp_path):
     synthesize(tmp_path / "p", SynthOptions(seconds=0.3, width=160, height=90),
                lambda d, t: calls.append((d, t)))
     assert calls[-1] == (9, 9)
+
+
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_eye_limit_and_fixations_over_whole_plans(scene, seed):
+    sc, secs = build_scene(scene, None, seed)
+    traj = Trajectory(sc.plan, sc.path, secs, seed)
+    assert all(d.fixations for d in sc.plan)
+    t = np.arange(0.0, secs, 0.02)
+    pos, rot = traj.pose(t)
+    eye = np.einsum("nji,nj->ni", rot, traj.gaze_world(t))
+    assert np.degrees(np.arccos(np.clip(eye[:, 2], -1, 1))).max() <= 35.0

@@ -119,7 +119,9 @@ class Trajectory:
                 if first:
                     yaw, pitch, first = ty.copy(), tp.copy(), False
                     continue
-                k = np.searchsorted(self.grid, t_c)
+                k = int(np.searchsorted(self.grid, t_c))
+                if k >= len(self.grid):
+                    continue  # after the end of the recording
                 dy, dp = _wrap(ty[k:] - yaw[k:]), tp[k:] - pitch[k:]
                 amp = float(np.hypot(dy[0], dp[0]))
                 span = max(0.15, 1.875 * amp / speed)
@@ -175,6 +177,10 @@ class Trajectory:
         return out
 
     def _eye_at(self, t: float, k: int, pos: Array, fwd: Array) -> Array:
+        """The eye's world direction; never more than EYE_LIMIT from the head's."""
+        return _lead(fwd, self._eye_target(t, k, pos, fwd))
+
+    def _eye_target(self, t: float, k: int, pos: Array, fwd: Array) -> Array:
         prev = self._fix[k - 1] if k > 0 else None
         nxt = self._fix[k] if k < len(self._fix) else None
         if prev is not None and t <= prev.off:

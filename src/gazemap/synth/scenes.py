@@ -115,7 +115,8 @@ def _plan(rng: np.random.Generator, room: Room, path: Path, seconds: float,
         amp = 0.0 if prev_dir is None else float(np.arccos(np.clip(d @ prev_dir, -1, 1)))
         span = max(0.15, 1.875 * amp / speed)
         first = t + _turn_fraction(amp) * span + (0.03 if k else 0.0)
-        end = min(seconds + 0.5, t + float(rng.uniform(*dwell_range)))
+        end = t + float(rng.uniform(*dwell_range))
+        end = max(end, first + 0.8)  # at least a fixation or two
         plan.append(Dwell(target, centre, t, end, speed, _fixations(rng, first, end, point_fn)))
         prev_dir, t, k = d, end, k + 1
     return plan
@@ -138,6 +139,18 @@ def _painting_targets(rng: np.random.Generator, room: Room, order: list[int],
     return targets
 
 
+def _sweep(room: Room, path: Path, rng: np.random.Generator) -> list[int]:
+    """Paintings in the order of their direction from the viewer (a calm look around the
+    room, wall by wall), from a random one, left to right or back."""
+    pos = path.position(np.array([0.0]))[0]
+    yaw = [float(yaw_pitch(painting_point(room, p, 0.5, 0.5) - pos)[0]) for p in room.paintings]
+    order = list(np.argsort(yaw))
+    if rng.random() < 0.5:
+        order.reverse()
+    k = int(rng.integers(len(order)))
+    return order[k:] + order[:k]
+
+
 def _standing(x: float, z: float) -> Path:
     return Path(np.array([0.0, 1e6]), np.array([[x, z], [x, z]]))
 
@@ -158,7 +171,7 @@ def _gallery(names: list[str], seed: int, people: tuple[Person, ...] = ()) -> Ro
 def calm(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     room = _gallery(["astronaut", "coffee", "chelsea", "coins", "immunohistochemistry"], seed)
     path = _standing(5.0, 4.6)
-    order = list(rng.permutation(5))
+    order = _sweep(room, path, rng)
     plan = _plan(rng, room, path, seconds, _painting_targets(rng, room, order), (2.5, 4.5),
                  (35.0, 70.0))
     return Scene("calm", room, plan, path, exposure_drift=0.05)
