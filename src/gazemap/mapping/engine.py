@@ -22,6 +22,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import __version__
+from .._imaging import inside
 from ..errors import CancelledError, ConfigError
 from ..recording import LOW_CONFIDENCE, Recording
 from ..references import Reference, keyframe_reference
@@ -239,10 +240,7 @@ class _Job:
             h = hs.get(ref.reference.name)
             if h is None or idx.size == 0:
                 continue
-            xy = apply(h, self.gaze_und[idx])
-            w, hh = ref.reference.size
-            on = np.isfinite(xy).all(axis=1) & (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) \
-                & (xy[:, 1] >= -0.5) & (xy[:, 1] <= hh - 0.5)
+            on = inside(apply(h, self.gaze_und[idx]), ref.reference.size)
             if on.any():
                 s = patch_scores(gray, self.pyramids[ref.reference.name], h, self.rec.camera, self.p,
                                  g.xy[idx[on]], self.cfg.occlusion)
@@ -293,10 +291,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], p: A
     for r in references:
         xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section)
         pos[r.name] = xy
-        wdt, hgt = r.size
-        with np.errstate(invalid="ignore"):
-            on[r.name] = (xy[:, 0] >= -0.5) & (xy[:, 0] <= wdt - 0.5) & (xy[:, 1] >= -0.5) \
-                & (xy[:, 1] <= hgt - 0.5)
+        on[r.name] = inside(xy, r.size)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,
                                         "visible": np.isfinite(xy).all(axis=1).astype(int),
                                         "x": xy[:, 0], "y": xy[:, 1]})

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .._imaging import sample_points
 from ..camera import CameraModel
 from ..tracking.homography import apply
 
@@ -52,18 +53,7 @@ class ReferencePyramid:
         level = int(np.clip(np.floor(np.log2(max(scale, 1.0))), 0, len(self.levels) - 1))
         f = 2.0**level
         pts = ((xy + 0.5) / f - 0.5).astype(np.float32)
-        return _remap(self.levels[level], pts)
-
-
-def _remap(img: NDArray[np.float32], pts: NDArray[np.float32]) -> NDArray[np.float32]:
-    n, cols = len(pts), 512
-    rows = -(-n // cols)
-    mx = np.full(rows * cols, -1e4, np.float32)
-    my = np.full(rows * cols, -1e4, np.float32)
-    mx[:n], my[:n] = pts[:, 0], pts[:, 1]
-    out = cv2.remap(img, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-    return out.ravel()[:n]
+        return sample_points(self.levels[level], pts[:, 0], pts[:, 1], border=np.nan)
 
 
 def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
@@ -77,7 +67,8 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     g = np.linspace(-r, r, config.grid)
     off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
-    frame_vals = _remap(frame.astype(np.float32), raw.astype(np.float32)).reshape(n, -1)
+    frame_vals = sample_points(frame.astype(np.float32), raw[:, 0], raw[:, 1], border=np.nan)
+    frame_vals = frame_vals.reshape(n, -1)
     ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
     step = np.linalg.norm(ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, 1:]
                           - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .._imaging import sample_points
 from ..camera import CameraModel
 from .world import Array, Image, Room, ceiling_texture, floor_texture, wall_texture
 
@@ -249,19 +250,7 @@ class Renderer:
             tex = person.texture
             px = (hits.s[m] / person.width * tex.shape[1] - 0.5).astype(np.float32)
             py = (hits.t[m] / person.height * tex.shape[0] - 0.5).astype(np.float32)
-            flat[m] = sample(tex[..., :3], px, py)
-
-
-def sample(image: Image, x: NDArray[np.float32], y: NDArray[np.float32]) -> NDArray[np.float32]:
-    """Bilinear colours (N, C) of ``image`` at points; any N (remap's size limit aside)."""
-    n, cols = len(x), 1024
-    rows = -(-n // cols)
-    mx = np.full(rows * cols, -10, np.float32)
-    my = np.full(rows * cols, -10, np.float32)
-    mx[:n], my[:n] = x, y
-    out = cv2.remap(image, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(rows * cols, -1)[:n].astype(np.float32)
+            flat[m] = sample_points(tex[..., :3], px, py).astype(np.float32)
 
 
 def painting_uv(room: Room, hits: Hits) -> tuple[NDArray[np.int32], Array, Array]:
