@@ -41,7 +41,8 @@ def naive_map(rec: Recording, refs: list[Reference], max_frames: int | None = No
                 _register(matcher, und, desc, rp, rd, i, hs[r.name], status[r.name], inliers[r.name])
     occl = {r.name: np.full(len(rec.gaze), np.nan) for r in refs}
     aois = [whole_image_aoi(r.name, *r.size) for r in refs]
-    result = _assemble(rec, refs, aois, p, MapConfig(), (0, n), hs, status, inliers, occl)
+    und = rec.camera.undistorted_from_raw(rec.gaze.xy, p)
+    result = _assemble(rec, refs, aois, MapConfig(), (0, n), und, hs, status, inliers, occl)
     total = time.perf_counter() - t_start
     result.run.update({"method": "naive-sift", "frames_per_second": n / total,
                        "timings": {"total_s": total}})

@@ -69,8 +69,10 @@ fisheye_coeffs = st.tuples(*[st.floats(-0.05, 0.05)] * 4)
 def test_fisheye_round_trip_property(d, f, x, y):
     cam = CameraModel("fisheye", 1280, 720, [[f, 0, 640], [0, f, 360], [0, 0, 1]],
                       np.array(d) + THESIS_CAMERA.dist_coeffs * 0.5)
-    pt = np.array([[x * 1279 - 0.5 + 0.5, y * 719]])
+    pt = np.array([[x * 1279, y * 719]])
     ray = cam.rays_from_raw(pt)
+    central = np.hypot(pt[0, 0] - 640, pt[0, 1] - 360) / f < 0.6  # theta_d < 0.6 rad
+    assert np.isfinite(ray).all() or not central  # only far out may lie beyond the fold
     if np.isfinite(ray).all():
         assert np.abs(cam.raw_from_rays(ray) - pt).max() < 0.01
 
@@ -83,6 +85,8 @@ def test_pinhole_round_trip_property(k1, k2, p, x, y, n):
     cam = CameraModel("pinhole", 1280, 720, [[900, 0, 640], [0, 900, 360], [0, 0, 1]], d)
     pt = np.array([[x * 1280 - 0.5, y * 720 - 0.5]])
     xy = cam.normalized_from_raw(pt)
+    central = abs(pt[0, 0] - 640) < 0.3 * 1280 and abs(pt[0, 1] - 360) < 0.3 * 720
+    assert np.isfinite(xy).all() or not central
     if np.isfinite(xy).all():
         assert np.abs(cam.raw_from_normalized(xy) - pt).max() < 0.01
 

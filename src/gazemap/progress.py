@@ -22,7 +22,6 @@ class ProgressBar:
         self.min_interval = min_interval
         self._start = time.perf_counter()
         self._last = 0.0
-        self._shown = False
 
     def __call__(self, done: int, total: int) -> None:
         now = time.perf_counter()
@@ -38,11 +37,6 @@ class ProgressBar:
         eta = f"{left:5.0f} s left" if left != float("inf") else "  ? s left"
         self.stream.write(f"\r{self.label} [{bar}] {done}/{total} {self.unit} "
                           f"{rate:6.1f} {self.unit}/s {eta}")
-        self._shown = True
         if done >= total:
             self.stream.write("\n")
         self.stream.flush()
-
-    def close(self) -> None:
-        if self._shown and self._last:
-            self.stream.flush()

@@ -128,7 +128,8 @@ def map_recording(
     hs, status, inliers, occl, cached = job.run(f0, f1)
     timings["registration_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    result = _assemble(recording, references, aois, p, config, (f0, f1), hs, status, inliers, occl)
+    result = _assemble(recording, references, aois, config, (f0, f1), job.gaze_und, hs, status,
+                       inliers, occl)
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
     n_frames = f1 - f0
@@ -219,23 +220,23 @@ class _Job:
             out[f"oi{j}"], out[f"ov{j}"] = idx, val
         return out
 
+    def _confident_samples(self, index: int) -> NDArray[np.intp]:
+        """Confident gaze samples whose nearest frame is ``index``."""
+        idx = np.arange(self.lo[index], self.hi[index])
+        return idx[self.rec.gaze.confidence[idx] >= self.cfg.low_confidence]
+
     def _gaze_at(self, index: int) -> Array | None:
         """Mean raw gaze of the confident samples nearest to frame ``index``."""
-        idx = np.arange(self.lo[index], self.hi[index])
-        g = self.rec.gaze
-        idx = idx[g.confidence[idx] >= self.cfg.low_confidence]
+        idx = self._confident_samples(index)
         if idx.size == 0:
             return None
-        xy = g.xy[idx]
+        xy = self.rec.gaze.xy[idx]
         return xy.mean(axis=0) if np.isfinite(xy).all() else None
 
     def _occlusion(self, index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None],
                    scores: dict[str, list[tuple[NDArray[np.intp], Array]]]) -> None:
-        idx = np.arange(self.lo[index], self.hi[index])
-        if idx.size == 0:
-            return
+        idx = self._confident_samples(index)
         g = self.rec.gaze
-        idx = idx[g.confidence[idx] >= self.cfg.low_confidence]
         for ref in self.prepared:
             h = hs.get(ref.reference.name)
             if h is None or idx.size == 0:
@@ -274,8 +275,8 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     return out
 
 
-def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], p: Array,
-              config: MapConfig, section: tuple[int, int], hs: dict[str, Array],
+def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], config: MapConfig,
+              section: tuple[int, int], und: Array, hs: dict[str, Array],
               status: dict[str, NDArray[np.int8]], inliers: dict[str, NDArray[np.int32]],
               occl: dict[str, Array]) -> MappingResult:
     f0, f1 = section
@@ -286,7 +287,6 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], p: A
     in_section = (t >= rec.frame_times[f0] - half) & (t <= rec.frame_times[f1 - 1] + half)
     i0, i1, w = bracket(rec.frame_times, t)
     near = np.where(w > 0.5, i1, i0)
-    und = rec.camera.undistorted_from_raw(g.xy, p)
     per_ref, pos, on = {}, {}, {}
     for r in references:
         xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section)
