@@ -39,3 +39,20 @@ def render(synth_root: Path):
         return _render(synth_root, scene, **kw)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def small(render):
+    """A 3 s calm clip at 640x360, large enough to map."""
+    return render("calm", seconds=3.0, size=(640, 360), seed=5)
+
+
+@pytest.fixture(scope="session")
+def mapped(small):
+    """(MappingResult, references) of ``small``."""
+    from gazemap import open_recording
+    from gazemap.mapping import map_recording
+    from gazemap.references import load_reference
+
+    refs = [load_reference(p) for p in sorted((small / "references").glob("*.png"))]
+    return map_recording(open_recording(small), refs), refs

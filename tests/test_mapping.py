@@ -10,7 +10,7 @@ import pytest
 
 from gazemap import open_recording
 from gazemap.errors import CancelledError, ConfigError
-from gazemap.mapping import AOI, keyframe_setup, map_recording, write_result
+from gazemap.mapping import AOI, keyframe_setup, map_recording, read_result, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
 
@@ -18,19 +18,8 @@ GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "refere
                 "ref_y", "confidence"]
 
 
-@pytest.fixture(scope="module")
-def small(render):
-    return render("calm", seconds=3.0, size=(640, 360), seed=5)
-
-
 def _refs(rec_dir):
     return [load_reference(p) for p in sorted((rec_dir / "references").glob("*.png"))]
-
-
-@pytest.fixture(scope="module")
-def mapped(small):
-    refs = _refs(small)
-    return map_recording(open_recording(small), refs), refs
 
 
 def test_maps_calm_clip_against_truth(small, mapped):
@@ -78,6 +67,15 @@ def test_outputs_and_round_trip(tmp_path, mapped):
     assert sum(run["status_counts"].values()) == len(result.gaze)
     assert "timings" in run and "config" in run and run["method"] == "anchor"
     assert not list(tmp_path.glob(".*part"))
+    again = read_result(out)
+    pd.testing.assert_frame_equal(again.gaze, result.gaze, check_dtype=False, atol=1e-6)
+    pd.testing.assert_frame_equal(again.scene_gaze, result.scene_gaze, check_dtype=False, atol=1e-6)
+    for r in refs:
+        np.testing.assert_array_equal(again.references[[x.name for x in again.references]
+                                                       .index(r.name)].image, r.image)
+        pd.testing.assert_frame_equal(again.homographies[r.name], result.homographies[r.name],
+                                      check_dtype=False, rtol=1e-8)
+    assert [(a.name, a.reference) for a in again.aois] == [(a.name, a.reference) for a in result.aois]
 
 
 def test_section_restricts_the_job(small):

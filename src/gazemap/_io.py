@@ -58,10 +58,13 @@ def check_order(values: np.ndarray, path: Path, what: str, strict: bool) -> None
 
 
 @contextlib.contextmanager
-def atomic_file(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it into place on success."""
+def atomic_file(path: Path, suffix: str = ".part") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it into place on success.
+
+    ``suffix`` ends the temporary name (writers that pick a format by extension need
+    it, e.g. ``.part.mp4``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)

@@ -48,6 +48,42 @@ def _parser() -> argparse.ArgumentParser:
     mp.add_argument("--cache-dir", type=Path, help="cache folder (default ~/.cache/gazemap)")
     mp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
 
+    an = sub.add_parser("analyze", help="fixations, AOI metrics, heatmaps and scanpaths of a mapping")
+    an.add_argument("out", type=Path, help="a mapping output folder")
+    an.add_argument("--fixations", choices=("ivt", "idt"), default="ivt",
+                    help="fixation detector (default ivt)")
+    an.add_argument("--sigma", type=float, help="heatmap kernel in reference pixels "
+                    "(default 2%% of the reference width)")
+
+    ex = sub.add_parser("export", help="write a mapping for other tools")
+    ex.add_argument("out", type=Path, help="a mapping output folder")
+    ex.add_argument("--format", dest="fmt", choices=("eyetrace", "csv", "parquet"), default="eyetrace")
+    ex.add_argument("--to", type=Path, help="folder to write (default OUT/export/FORMAT)")
+
+    vi = sub.add_parser("video", help="scene video with gaze and references; reference views")
+    vi.add_argument("out", type=Path, help="a mapping output folder")
+    vi.add_argument("--recording", type=Path, help="the recording (default: the one mapped)")
+    vi.add_argument("--format", help="force a reader for --recording")
+    vi.add_argument("--kind", choices=("scene", "reference", "all"), default="all")
+
+    hm = sub.add_parser("heatmap", help="one heatmap of a reference over several mappings")
+    hm.add_argument("outs", type=Path, nargs="+", help="mapping output folders")
+    hm.add_argument("--reference", required=True, help="reference name")
+    hm.add_argument("--out", type=Path, required=True, help="PNG to write")
+    hm.add_argument("--by", choices=("samples", "fixations"), default="samples")
+    hm.add_argument("--sigma", type=float, help="kernel in reference pixels")
+
+    ev = sub.add_parser("evaluate", help="AOI hits against manual annotations (thesis table)")
+    ev.add_argument("out", type=Path, help="a mapping output folder")
+    ev.add_argument("--annotations", type=Path, required=True, help="CSV aoi,start,end")
+    ev.add_argument("--frames", action="store_true", help="start/end are frame numbers")
+    ev.add_argument("--unit", choices=("frame", "sample"), default="frame")
+    ev.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    rp = sub.add_parser("report", help="one self-contained HTML report of a mapping")
+    rp.add_argument("out", type=Path, help="a mapping output folder")
+    rp.add_argument("--to", type=Path, help="HTML file (default OUT/report.html)")
+
     syn = sub.add_parser("synth", help="render a synthetic recording with exact truth")
     syn.add_argument("out", type=Path, nargs="?")
     syn.add_argument("--scene", default="calm", help="scene name (see --list); default calm")
@@ -150,7 +186,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"))
-    write_result(result, args.out, reference_images=args.keyframe is not None)
+    write_result(result, args.out)
     counts = result.run["status_counts"]
     total = max(1, sum(counts.values()))
     print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "
@@ -159,7 +195,109 @@ def _cmd_map(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth}
+def _analysis(out: Path, method: str = "ivt"):
+    from .analysis import AnalysisConfig, FixationConfig, analyze
+    from .mapping import read_result
+
+    result = read_result(out)
+    return result, analyze(result, AnalysisConfig(fixations=FixationConfig(method=method)))
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from .analysis import write_analysis
+    from .viz import HeatmapConfig, write_heatmaps
+
+    result, analysis = _analysis(args.out, args.fixations)
+    written = write_analysis(analysis, args.out)
+    written += write_heatmaps(result, analysis, args.out, HeatmapConfig(sigma_px=args.sigma))
+    print(f"{len(analysis.fixations)} fixations ({args.fixations})")
+    print(analysis.aoi_metrics.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print(f"wrote {len(written)} files in {args.out}")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .export import result_tables, write_eyetrace, write_tables
+
+    result, analysis = _analysis(args.out)
+    folder = args.to or args.out / "export" / args.fmt
+    if args.fmt == "eyetrace":
+        paths = write_eyetrace(result, folder)
+    else:
+        extra = {"fixations": analysis.fixations, "aoi_metrics": analysis.aoi_metrics}
+        paths = write_tables(result_tables(result, extra), folder, args.fmt)
+    print(f"wrote {len(paths)} {args.fmt} files in {folder}")
+    return 0
+
+
+def _cmd_video(args: argparse.Namespace) -> int:
+    from .errors import MissingFileError
+    from .mapping import read_result
+    from .progress import ProgressBar
+    from .readers import open_recording
+    from .viz import write_reference_video, write_scene_video
+
+    result = read_result(args.out)
+    if args.kind in ("scene", "all"):
+        src = args.recording or Path(result.run.get("recording", ""))
+        if not src.exists():
+            raise MissingFileError("recording not found (give --recording)", src)
+        rec = open_recording(src, args.format)
+        path = write_scene_video(result, rec, args.out / "scene_video.mp4", ProgressBar("scene video"))
+        print(f"wrote {path}")
+    if args.kind in ("reference", "all"):
+        for ref in result.references:
+            path = write_reference_video(result, ref.name, args.out / ref.name / "reference_view.mp4",
+                                         progress=ProgressBar(f"{ref.name} view"))
+            print(f"wrote {path}")
+    return 0
+
+
+def _cmd_heatmap(args: argparse.Namespace) -> int:
+    from .mapping import read_result
+    from .viz import HeatmapConfig, aggregate_heatmap, write_png
+
+    if args.by == "fixations":
+        results = [_analysis(o) for o in args.outs]
+    else:
+        results = [(read_result(o), None) for o in args.outs]
+    img = aggregate_heatmap(results, args.reference, HeatmapConfig(sigma_px=args.sigma))
+    write_png(img, args.out)
+    print(f"wrote {args.out} ({args.reference}, {len(results)} recording(s), by {args.by})")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from .analysis import evaluate, read_annotations
+    from .mapping import read_result
+
+    table = evaluate(read_result(args.out), read_annotations(args.annotations), args.unit, args.frames)
+    if args.json:
+        print(json.dumps(json.loads(table.to_json(orient="records")), indent=2))
+        return 0
+    shown = table.copy()
+    for col in ("precision", "recall", "true_negative_rate", "balanced_accuracy",
+                "predicted_positive_rate"):
+        shown[col] = shown[col].map(lambda v: "" if v != v else f"{100 * v:.2f}%")
+    print(f"unit: {args.unit}")
+    print(shown.to_string(index=False))
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .viz import write_report
+
+    result, analysis = _analysis(args.out)
+    path = write_report(result, analysis, args.to or args.out / "report.html")
+    print(f"wrote {path}")
+    return 0
+
+
+COMMANDS = {"info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth, "analyze": _cmd_analyze,
+            "export": _cmd_export, "video": _cmd_video, "heatmap": _cmd_heatmap,
+            "evaluate": _cmd_evaluate, "report": _cmd_report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

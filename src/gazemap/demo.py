@@ -8,6 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from .cli import main as cli
+from .synth.score import truth_annotations
 
 
 def _accuracy(rec: Path, out: Path) -> None:
@@ -44,8 +45,21 @@ def run(out: Path) -> int:
     if cli(step):
         return 2
     _accuracy(rec, mapped)
-    print(f"\ndemo outputs are in {out.resolve()}: the recording with its truth in "
-          f"{rec.name}/, the mapping in {mapped.name}/ (gaze.csv, one folder per reference)")
+    annotations = out / "annotations.csv"
+    truth = pd.read_csv(rec / "truth" / "gaze.csv", keep_default_na=False)
+    first = pd.read_csv(rec / "scene_timestamps.csv")["timestamp"].iloc[0]
+    truth_annotations(truth, first).to_csv(annotations, index=False, float_format="%.6f")
+    steps = [["analyze", str(mapped)], ["export", str(mapped)],
+             ["export", str(mapped), "--format", "parquet"], ["video", str(mapped)],
+             ["evaluate", str(mapped), "--annotations", str(annotations)], ["report", str(mapped)]]
+    for step in steps:
+        print(f"\n$ gazemap {' '.join(step)}", flush=True)
+        if cli(step):
+            return 2
+    print(f"\ndemo outputs are in {out.resolve()}: the recording with its truth in {rec.name}/; "
+          f"the mapping in {mapped.name}/ (gaze.csv, fixations.csv, aoi_metrics.csv, report.html, "
+          "scene_video.mp4, export/, one folder per reference with heatmaps, scanpath and "
+          "reference view); annotations.csv is the truth written as hand annotations")
     return 0
 
 

@@ -2,7 +2,7 @@
 
 from .aoi import AOI, load_aois, whole_image_aoi
 from .engine import MapConfig, MappingResult, keyframe_setup, map_recording
-from .output import write_result
+from .output import read_result, write_result
 
 __all__ = ["AOI", "MapConfig", "MappingResult", "keyframe_setup", "load_aois", "map_recording",
-           "whole_image_aoi", "write_result"]
+           "read_result", "whole_image_aoi", "write_result"]

@@ -65,6 +65,8 @@ class MappingResult:
     references: list[Reference]
     aois: list[AOI]
     run: dict[str, Any]
+    scene_gaze: pd.DataFrame | None = None
+    """The input gaze in raw scene pixels: timestamp, x, y, confidence (one row per sample)."""
 
 
 # ---------------------------------------------------------------------------- keyframe
@@ -138,8 +140,15 @@ def map_recording(
         "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached,
         "frames_per_second": n_frames / max(timings["total_s"], 1e-9), "timings": timings,
         "config": config.to_dict(), "references": names,
-        "undistorted_camera_matrix": p.tolist(),
+        "undistorted_camera_matrix": p.tolist(), "camera": recording.camera.to_dict(),
+        "first_frame_time": float(recording.frame_times[0]),
+        "frame_rate": recording.frame_rate,
+        "recording": str(recording.metadata.get("root", recording.video_path.parent)),
+        "recording_format": recording.metadata.get("format", "unknown"),
     })
+    g = recording.gaze
+    result.scene_gaze = pd.DataFrame({"timestamp": g.timestamps, "x": g.xy[:, 0], "y": g.xy[:, 1],
+                                      "confidence": g.confidence})
     return result
 
 

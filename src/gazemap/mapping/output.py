@@ -1,14 +1,16 @@
-"""Write a :class:`~gazemap.mapping.engine.MappingResult` as an output folder.
+"""Write a :class:`~gazemap.mapping.engine.MappingResult` as an output folder, and read
+one back.
 
 ::
 
     gaze.csv                      one row per input gaze sample, in input order
+    scene_gaze.csv                the input gaze: timestamp, x, y (raw scene pixels), confidence
     <reference>/gaze.csv          timestamp, frame, visible, x, y (reference pixels)
     <reference>/homographies.csv  frame, timestamp, status, inliers, h00..h22
                                   (undistorted scene pixels -> reference pixels)
-    <reference>/reference.png     the reference image (keyframe mode)
+    <reference>/reference.png     the reference image
     aois.json                     the AOIs used, in reference pixels
-    run.json                      parameters, versions, timings, counts per status
+    run.json                      parameters, versions, timings, counts per status, camera
 
 The folder is written under a temporary name and renamed when complete.
 """
@@ -19,17 +21,27 @@ import json
 from pathlib import Path
 
 import cv2
+import numpy as np
+import pandas as pd
 
-from .._io import atomic_dir
+from .._io import atomic_dir, read_table
+from ..errors import FormatError, MissingFileError
+from ..references import Reference
+from .aoi import AOI
 from .engine import MappingResult
 
-__all__ = ["write_result"]
+__all__ = ["write_result", "read_result"]
+
+GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "reference", "ref_x",
+                "ref_y", "confidence"]
 
 
-def write_result(result: MappingResult, out: Path, reference_images: bool = False) -> Path:
+def write_result(result: MappingResult, out: Path) -> Path:
     out = Path(out)
     with atomic_dir(out) as tmp:
         result.gaze.to_csv(tmp / "gaze.csv", index=False, float_format="%.6f")
+        if result.scene_gaze is not None:
+            result.scene_gaze.to_csv(tmp / "scene_gaze.csv", index=False, float_format="%.6f")
         for ref in result.references:
             folder = tmp / ref.name
             folder.mkdir()
@@ -37,10 +49,63 @@ def write_result(result: MappingResult, out: Path, reference_images: bool = Fals
                                                   float_format="%.6f")
             result.homographies[ref.name].to_csv(folder / "homographies.csv", index=False,
                                                  float_format="%.10g")
-            if reference_images:
-                cv2.imwrite(str(folder / "reference.png"), ref.image)
+            cv2.imwrite(str(folder / "reference.png"), ref.image)
         aois = {"aois": [{"name": a.name, "reference": a.reference,
                           "corners": a.corners.round(4).tolist()} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
         (tmp / "run.json").write_text(json.dumps(result.run, indent=2, default=str) + "\n")
     return out
+
+
+def _json(path: Path) -> dict:
+    if not path.is_file():
+        raise MissingFileError("file not found (is this a gazemap map output folder?)", path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise FormatError("not valid JSON", path) from None
+    if not isinstance(data, dict):
+        raise FormatError("expected a JSON object", path)
+    return data
+
+
+def _gaze_table(path: Path) -> pd.DataFrame:
+    df = read_table(path, ["timestamp", "frame", "aoi_x", "aoi_y", "ref_x", "ref_y", "confidence"])
+    missing = [c for c in GAZE_COLUMNS if c not in df.columns]
+    if missing:
+        raise FormatError(f"missing column(s) {', '.join(missing)}", path)
+    for col in ("status", "aoi", "reference"):
+        df[col] = df[col].fillna("").astype(str)
+    return df[GAZE_COLUMNS]
+
+
+def read_result(out: str | Path) -> MappingResult:
+    """Read a mapping output folder written by :func:`write_result`."""
+    out = Path(out)
+    if not out.is_dir():
+        raise MissingFileError("mapping output folder not found", out)
+    run = _json(out / "run.json")
+    gaze = _gaze_table(out / "gaze.csv")
+    scene = None
+    if (out / "scene_gaze.csv").is_file():
+        scene = read_table(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
+        if len(scene) != len(gaze):
+            raise FormatError(f"has {len(scene)} rows but gaze.csv has {len(gaze)}",
+                              out / "scene_gaze.csv")
+    refs, per_ref, homs = [], {}, {}
+    for name in run.get("references", []):
+        folder = out / name
+        image = cv2.imread(str(folder / "reference.png"), cv2.IMREAD_COLOR)
+        if image is None:
+            raise MissingFileError("reference image missing or unreadable", folder / "reference.png")
+        refs.append(Reference(name, image, None, folder / "reference.png"))
+        per_ref[name] = read_table(folder / "gaze.csv", ["timestamp", "frame", "visible", "x", "y"])
+        homs[name] = read_table(folder / "homographies.csv", ["frame", "timestamp", "inliers"])
+        homs[name]["status"] = homs[name]["status"].astype(str)
+    aoi_data = _json(out / "aois.json").get("aois", [])
+    try:
+        aois = [AOI(a["name"], a["reference"], np.asarray(a["corners"], np.float64))
+                for a in aoi_data]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FormatError(f"bad AOI entry ({exc})", out / "aois.json") from None
+    return MappingResult(gaze, per_ref, homs, refs, aois, run, scene)

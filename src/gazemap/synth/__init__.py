@@ -7,6 +7,7 @@ recording plus::
 
     references/<painting>.png     each painting, as a reference image
     truth/gaze.csv                per gaze sample: the AOI hit by the observed gaze ray
+    truth/annotations.csv         aoi,start,end: intervals on each painting (as annotated by hand)
     truth/frames.csv              per frame and painting: visible share and area
     truth/poses.csv               camera pose at every frame and gaze sample
     truth/keyframe_aois.json      a keyframe and the raw-pixel corners of its paintings

@@ -23,6 +23,7 @@ from . import SynthOptions
 from .motion import Trajectory
 from .render import NONE, PAINTING, PERSON, Renderer, painting_uv, trace
 from .scenes import SCENES, Scene, build_scene
+from .score import truth_annotations
 from .world import Array, Room
 
 SURFACES = {0: "wall", 1: "wall", 2: "wall", 3: "wall", 4: "floor", 5: "ceiling"}
@@ -62,6 +63,8 @@ def make_recording(out: Path, opt: SynthOptions,
         write_native(rec, tmp)
         gaze_truth.insert(0, "timestamp", gaze_rel + t0)
         gaze_truth.to_csv(tmp / "truth" / "gaze.csv", index=False, float_format="%.9f")
+        truth_annotations(gaze_truth, t0).to_csv(tmp / "truth" / "annotations.csv", index=False,
+                                                 float_format="%.6f")
         frames_truth["area_px"] = id_area
         frames_truth.insert(1, "timestamp", frame_rel[frames_truth["frame"]] + t0)
         frames_truth.to_csv(tmp / "truth" / "frames.csv", index=False, float_format="%.6f")

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["score_mapping"]
+__all__ = ["score_mapping", "truth_annotations"]
 
 
 def _f1(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -79,3 +79,14 @@ def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd
         first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
         out["drift_ratio"] = float(last / first) if first > 0 else float("nan")
     return out
+
+
+def truth_annotations(truth_gaze: pd.DataFrame, first_frame_time: float) -> pd.DataFrame:
+    """What a careful annotator would write: ``aoi, start, end`` intervals (seconds from
+    the first frame) of consecutive samples whose gaze ray truly lands on the AOI."""
+    aoi = truth_gaze["aoi"].fillna("").astype(str).to_numpy()
+    t = truth_gaze["timestamp"].to_numpy(np.float64) - first_frame_time
+    change = np.nonzero(aoi[1:] != aoi[:-1])[0] + 1
+    starts, stops = np.concatenate([[0], change]), np.concatenate([change, [len(aoi)]])
+    rows = [(aoi[a], t[a], t[b - 1]) for a, b in zip(starts, stops, strict=True) if aoi[a]]
+    return pd.DataFrame(rows, columns=["aoi", "start", "end"])

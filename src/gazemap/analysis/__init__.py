@@ -1,0 +1,60 @@
+"""Analysis of a mapping: fixations, AOI metrics, evaluation against annotations."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from .._io import atomic_file
+from ..camera import CameraModel
+from ..mapping.engine import MappingResult
+from .evaluate import evaluate, read_annotations
+from .fixations import FixationConfig, detect_fixations
+from .metrics import MetricsConfig, aoi_metrics, visits
+
+__all__ = ["AnalysisConfig", "Analysis", "analyze", "write_analysis", "evaluate",
+           "read_annotations", "FixationConfig", "MetricsConfig", "detect_fixations",
+           "aoi_metrics", "visits", "camera_of"]
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    fixations: FixationConfig = field(default_factory=FixationConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+
+
+@dataclass
+class Analysis:
+    fixations: pd.DataFrame
+    aoi_metrics: pd.DataFrame
+
+
+def camera_of(result: MappingResult) -> CameraModel | None:
+    data = result.run.get("camera")
+    return CameraModel.from_dict(data) if data else None
+
+
+def analyze(result: MappingResult, config: AnalysisConfig = AnalysisConfig()) -> Analysis:
+    """Fixations (with their AOIs) and AOI metrics of a mapping."""
+    if result.scene_gaze is None:
+        raise ValueError("the mapping holds no scene gaze (written by an older gazemap?)")
+    fx = detect_fixations(result.scene_gaze, camera_of(result), result.gaze, config.fixations)
+    start = result.run.get("first_frame_time")
+    hom = next(iter(result.homographies.values()), None)
+    if hom is not None and len(hom):
+        start = float(hom["timestamp"].iloc[0])
+    metrics = aoi_metrics(result.gaze, fx, [(a.name, a.reference) for a in result.aois], start,
+                          config.metrics)
+    return Analysis(fx, metrics)
+
+
+def write_analysis(analysis: Analysis, out: Path) -> list[Path]:
+    """``fixations.csv`` and ``aoi_metrics.csv`` in ``out``, each written atomically."""
+    paths = []
+    for name, df in (("fixations.csv", analysis.fixations), ("aoi_metrics.csv", analysis.aoi_metrics)):
+        with atomic_file(Path(out) / name) as tmp:
+            df.to_csv(tmp, index=False, float_format="%.6f")
+        paths.append(Path(out) / name)
+    return paths

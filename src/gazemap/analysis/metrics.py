@@ -1,0 +1,105 @@
+"""AOI metrics per recording and AOI, as Pupil Cloud and Tobii Pro Lab report them.
+
+Definitions (times in seconds; the section is the part of the recording that was
+mapped, from its first frame):
+
+visit
+    A run of consecutive gaze samples that hit the AOI.  Samples of low confidence
+    (blinks) for at most ``MetricsConfig.visit_gap_s`` do not end a visit; any other
+    sample does (another AOI, off all AOIs, reference not located, occluded).  A visit
+    lasts from its first hit to its last hit plus one sample interval (the median
+    step of the gaze times), so ``n`` samples at rate ``r`` dwell ``n / r``.
+``dwell_time``
+    Sum of the visit durations (Tobii's "total visit duration").
+``share_of_time``
+    Dwell time over the section's duration.
+``visits``, ``revisits``
+    Number of visits; visits after the first.
+``fixation_count``, ``total_fixation_duration``, ``mean_fixation_duration``
+    Over fixations whose AOI (the AOI of most of their mapped samples) is this one.
+``time_to_first_fixation``
+    Onset of the first such fixation, from the section's start.
+``first_fixation_duration``
+    Its duration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["MetricsConfig", "visits", "aoi_metrics", "METRIC_COLUMNS"]
+
+METRIC_COLUMNS = ["aoi", "reference", "dwell_time", "share_of_time", "visits", "revisits",
+                  "fixation_count", "total_fixation_duration", "mean_fixation_duration",
+                  "time_to_first_fixation", "first_fixation_duration"]
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    visit_gap_s: float = 0.1
+    """Low-confidence samples (blinks) up to this long do not end a visit (s)."""
+
+
+def _step(t: np.ndarray) -> float:
+    d = np.diff(t)
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def visits(gaze: pd.DataFrame, aoi: str, config: MetricsConfig = MetricsConfig()) -> pd.DataFrame:
+    """The visits of one AOI: ``start``, ``end``, ``duration`` (see module docs)."""
+    t = gaze["timestamp"].to_numpy(np.float64)
+    hit = (gaze["aoi"] == aoi).to_numpy()
+    neutral = (gaze["status"] == "low_confidence").to_numpy()
+    step = _step(t)
+    out: list[tuple[float, float]] = []
+    start = last = None
+    for i in range(len(t)):
+        if hit[i]:
+            if start is None:
+                start = i
+            last = i
+        elif start is not None and not (neutral[i] and t[i] - t[last] <= config.visit_gap_s):
+            out.append((t[start], t[last] + step))
+            start = None
+    if start is not None:
+        out.append((t[start], t[last] + step))
+    df = pd.DataFrame(out, columns=["start", "end"])
+    df["duration"] = df["end"] - df["start"]
+    return df
+
+
+def _section(gaze: pd.DataFrame, start: float | None) -> tuple[float, float]:
+    inside = gaze[gaze["status"] != "outside_video"]["timestamp"].to_numpy(np.float64)
+    if inside.size == 0:
+        return 0.0, 0.0
+    t0 = float(inside[0]) if start is None else start
+    return t0, float(inside[-1]) + _step(inside) - t0
+
+
+def aoi_metrics(gaze: pd.DataFrame, fixations: pd.DataFrame | None, aois: list[tuple[str, str]],
+                section_start: float | None = None,
+                config: MetricsConfig = MetricsConfig()) -> pd.DataFrame:
+    """One row per AOI (``aois`` as (name, reference) pairs); columns :data:`METRIC_COLUMNS`."""
+    t0, length = _section(gaze, section_start)
+    rows = []
+    for name, ref in aois:
+        v = visits(gaze, name, config)
+        fx = fixations[fixations["aoi"] == name] if fixations is not None else None
+        n_fix = len(fx) if fx is not None else 0
+        first = fx.iloc[0] if n_fix else None
+        rows.append({
+            "aoi": name, "reference": ref,
+            "dwell_time": float(v["duration"].sum()),
+            "share_of_time": float(v["duration"].sum() / length) if length > 0 else np.nan,
+            "visits": len(v), "revisits": max(len(v) - 1, 0),
+            "fixation_count": n_fix,
+            "total_fixation_duration": float(fx["duration"].sum()) if n_fix else 0.0,
+            "mean_fixation_duration": float(fx["duration"].mean()) if n_fix else np.nan,
+            "time_to_first_fixation": float(first["onset"] - t0) if first is not None else np.nan,
+            "first_fixation_duration": float(first["duration"]) if first is not None else np.nan,
+        })
+    return pd.DataFrame(rows, columns=METRIC_COLUMNS)

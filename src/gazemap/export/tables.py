@@ -1,0 +1,43 @@
+"""Every table of a mapping (and its analysis) as CSV or Parquet files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from .._io import atomic_file
+from ..mapping.engine import MappingResult
+
+__all__ = ["TABLE_FORMATS", "result_tables", "write_tables"]
+
+TABLE_FORMATS = ("csv", "parquet")
+
+
+def result_tables(result: MappingResult, extra: dict[str, pd.DataFrame] | None = None
+                  ) -> dict[str, pd.DataFrame]:
+    """Table name -> DataFrame: gaze, scene_gaze, <reference>_gaze,
+    <reference>_homographies, and ``extra`` (fixations, aoi_metrics)."""
+    tables = {"gaze": result.gaze}
+    if result.scene_gaze is not None:
+        tables["scene_gaze"] = result.scene_gaze
+    for ref in result.references:
+        tables[f"{ref.name}_gaze"] = result.per_reference[ref.name]
+        tables[f"{ref.name}_homographies"] = result.homographies[ref.name]
+    tables.update(extra or {})
+    return tables
+
+
+def write_tables(tables: dict[str, pd.DataFrame], folder: Path, fmt: str) -> list[Path]:
+    if fmt not in TABLE_FORMATS:
+        raise ValueError(f"table format must be one of {TABLE_FORMATS}, not {fmt!r}")
+    paths = []
+    for name, df in tables.items():
+        path = Path(folder) / f"{name}.{fmt}"
+        with atomic_file(path) as tmp:
+            if fmt == "csv":
+                df.to_csv(tmp, index=False, float_format="%.6f")
+            else:
+                df.to_parquet(tmp, index=False)
+        paths.append(path)
+    return paths

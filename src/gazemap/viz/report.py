@@ -1,0 +1,178 @@
+"""``gazemap report``: one self-contained HTML file about a mapping.
+
+Sections (element ids): ``summary`` (recording, method, counts per status), ``quality``
+(share of frames located and inliers per frame, per reference), ``metrics`` (the AOI
+metrics table), ``timeline`` (AOI hits and statuses over time) and ``heatmaps``
+(sample- and fixation-based heatmaps and the scanpath of each reference).  Images are
+embedded as base64 PNG and charts drawn as inline SVG, so the file needs nothing else.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .._io import atomic_file
+from ..analysis import Analysis
+from ..mapping.engine import MappingResult
+from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_scanpath, sample_density
+
+__all__ = ["report_html", "write_report"]
+
+_STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "not_visible": "#d62728",
+                "low_confidence": "#9e9e9e", "outside_video": "#e0e0e0"}
+_PALETTE = ["#1f77b4", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
+_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}
+table{border-collapse:collapse;font-size:.9em;display:block;overflow-x:auto}
+td,th{border:1px solid #ccc;padding:.25em .5em;text-align:right}th{background:#f3f3f3}
+td:first-child,th:first-child{text-align:left}
+figure{display:inline-block;margin:.5em}img{max-width:340px;border:1px solid #ccc}
+.legend span{display:inline-block;margin-right:1em}.sw{width:.9em;height:.9em;display:inline-block;
+margin-right:.3em;vertical-align:middle}"""
+
+
+def _png(img: NDArray[np.uint8], max_side: int = 800) -> str:
+    scale = min(1.0, max_side / max(img.shape[:2]))
+    if scale < 1:
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".png", img)
+    assert ok
+    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+def _table(df: pd.DataFrame) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    body = []
+    for row in df.itertuples(index=False, name=None):
+        cells = "".join(f"<td>{_fmt(v)}</td>" for v in row)
+        body.append(f"<tr>{cells}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float | np.floating):
+        return "" if not np.isfinite(v) else f"{v:.3f}"
+    return html.escape(str(v))
+
+
+def _runs(labels: NDArray[np.object_]) -> list[tuple[int, int, object]]:
+    """(first, stop, label) of runs of equal consecutive labels."""
+    if len(labels) == 0:
+        return []
+    change = np.nonzero(labels[1:] != labels[:-1])[0] + 1
+    starts = np.concatenate([[0], change])
+    stops = np.concatenate([change, [len(labels)]])
+    return [(int(a), int(b), labels[a]) for a, b in zip(starts, stops, strict=True)]
+
+
+def _timeline(result: MappingResult) -> str:
+    g = result.gaze[result.gaze["status"] != "outside_video"]
+    if g.empty:
+        return "<p>No samples in the mapped section.</p>"
+    t = g["timestamp"].to_numpy() - float(g["timestamp"].iloc[0])
+    span = max(float(t[-1]), 1e-9)
+    width, row_h, left = 1000, 18, 140
+    names = [a.name for a in result.aois]
+    rows = [("status", g["status"].to_numpy(dtype=object))] + [
+        (n, np.where(g["aoi"].to_numpy(dtype=object) == n, n, "")) for n in names]
+    parts = []
+    for r, (label, values) in enumerate(rows):
+        y = r * (row_h + 4)
+        parts.append(f'<text x="0" y="{y + 13}" font-size="12">{html.escape(label)}</text>')
+        colour = _PALETTE[(r - 1) % len(_PALETTE)]
+        for a, b, v in _runs(values):
+            if v == "":
+                continue
+            fill = _STATUS_FILL.get(str(v), "#000") if r == 0 else colour
+            x0 = left + (width - left) * t[a] / span
+            x1 = left + (width - left) * t[b - 1] / span
+            parts.append(f'<rect class="run" x="{x0:.1f}" y="{y}" width="{max(x1 - x0, 0.8):.1f}" '
+                         f'height="{row_h}" fill="{fill}"><title>{html.escape(str(v))}: '
+                         f'{t[a]:.2f}-{t[b - 1]:.2f} s</title></rect>')
+    height = len(rows) * (row_h + 4) + 16
+    parts.append(f'<text x="{left}" y="{height - 2}" font-size="11">0 s</text>'
+                 f'<text x="{width - 40}" y="{height - 2}" font-size="11">{span:.1f} s</text>')
+    legend = "".join(f'<span><i class="sw" style="background:{c}"></i>{s.replace("_", " ")}</span>'
+                     for s, c in _STATUS_FILL.items())
+    return (f'<svg viewBox="0 0 {width} {height}" width="100%" role="img">{"".join(parts)}</svg>'
+            f'<div class="legend">{legend}</div>')
+
+
+def _inlier_chart(hom: pd.DataFrame) -> str:
+    width, height = 1000, 120
+    y = hom["inliers"].to_numpy(np.float64)
+    if len(y) == 0:
+        return ""
+    step = max(1, len(y) // 2000)
+    y = y[::step]
+    top = max(float(y.max()), 1.0)
+    xs = np.linspace(0, width, len(y))
+    pts = " ".join(f"{x:.1f},{height - 4 - (height - 8) * v / top:.1f}" for x, v in zip(xs, y, strict=True))
+    return (f'<svg class="inliers" viewBox="0 0 {width} {height}" width="100%"><polyline fill="none" '
+            f'stroke="#1f77b4" points="{pts}"/><text x="4" y="12" font-size="11">{top:.0f} inliers'
+            f'</text></svg>')
+
+
+def _summary(result: MappingResult) -> str:
+    run = result.run
+    counts = run.get("status_counts", {})
+    total = max(1, sum(counts.values()))
+    items = [("recording", run.get("recording", "")), ("method", run.get("method", "")),
+             ("frames", "{} to {}".format(*run.get("frames", ["?", "?"]))),
+             ("gaze samples", len(result.gaze)), ("references", ", ".join(run.get("references", [])))]
+    items += [(k.replace("_", " "), f"{v} ({v / total:.1%})") for k, v in counts.items()]
+    rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>"
+                   for k, v in items)
+    return f"<table>{rows}</table>"
+
+
+def _quality(result: MappingResult) -> str:
+    parts = []
+    for ref in result.references:
+        hom = result.homographies[ref.name]
+        located = float((hom["status"] != "lost").mean()) if len(hom) else 0.0
+        median = float(hom["inliers"].median()) if len(hom) else 0.0
+        parts.append(f"<h3>{html.escape(ref.name)}</h3><p>located in {located:.1%} of frames; "
+                     f"median inliers {median:.0f}</p>" + (_inlier_chart(hom) if located else ""))
+    return "".join(parts)
+
+
+def _heatmaps(result: MappingResult, analysis: Analysis, config: HeatmapConfig) -> str:
+    parts = []
+    for ref in result.references:
+        sigma = config.sigma(ref.size[0])
+        figs = [("samples", render_heatmap(ref.image, sample_density(result.gaze, ref.name, ref.size,
+                                                                       sigma), config)),
+                ("fixations", render_heatmap(ref.image, fixation_density(analysis.fixations, ref.name,
+                                                                          ref.size, sigma), config)),
+                ("scanpath", render_scanpath(ref.image, analysis.fixations, ref.name))]
+        parts.append(f"<h3>{html.escape(ref.name)}</h3>" + "".join(
+            f'<figure><img alt="{html.escape(ref.name)} {k}" src="{_png(img)}"><figcaption>{k}'
+            f"</figcaption></figure>" for k, img in figs))
+    return "".join(parts)
+
+
+def report_html(result: MappingResult, analysis: Analysis,
+                config: HeatmapConfig = HeatmapConfig()) -> str:
+    sections = [("summary", "Summary", _summary(result)),
+                ("quality", "Mapping quality", _quality(result)),
+                ("metrics", "AOI metrics", _table(analysis.aoi_metrics)),
+                ("timeline", "Timeline of AOI hits and statuses", _timeline(result)),
+                ("heatmaps", "Heatmaps and scanpaths", _heatmaps(result, analysis, config))]
+    body = "".join(f'<section id="{sid}"><h2>{title}</h2>{content}</section>'
+                   for sid, title, content in sections)
+    return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>gazemap report"
+            f"</title><style>{_CSS}</style></head><body><h1>gazemap report</h1>{body}</body></html>\n")
+
+
+def write_report(result: MappingResult, analysis: Analysis, path: Path,
+                 config: HeatmapConfig = HeatmapConfig()) -> Path:
+    with atomic_file(Path(path)) as tmp:
+        tmp.write_text(report_html(result, analysis, config), encoding="utf-8")
+    return Path(path)
