@@ -23,17 +23,47 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _generic_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("a gaze CSV beside a video, instead of a recording folder")
+    g.add_argument("--gaze", type=Path, help="gaze CSV")
+    g.add_argument("--video", type=Path, help="scene video")
+    g.add_argument("--camera", type=Path, help="camera.json (default: no distortion)")
+    g.add_argument("--columns", default="time=timestamp,x=x,y=y",
+                   help="time=COL,x=COL,y=COL[,confidence=COL] (default time=timestamp,x=x,y=y)")
+    g.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s")
+    g.add_argument("--coords", choices=("px", "normalized"), default="px")
+    g.add_argument("--origin", choices=("top", "bottom"), default="top")
+    g.add_argument("--offset", type=float, default=0.0,
+                   help="seconds added to gaze times to put them on the video clock")
+
+
+def _open(args: argparse.Namespace):
+    from .readers import open_recording
+    from .readers.generic import parse_columns, read_generic
+
+    if args.gaze is not None or args.video is not None:
+        if args.gaze is None or args.video is None or args.recording is not None:
+            raise GazemapError("give either a recording folder or both --gaze and --video")
+        return read_generic(args.gaze, args.video, args.camera, parse_columns(args.columns),
+                            args.time_unit, args.coords, args.origin, args.offset)
+    if args.recording is None:
+        raise GazemapError("a recording folder is required (or --gaze and --video)")
+    return open_recording(args.recording, args.format)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazemap", description=__doc__)
     p.add_argument("--version", action="version", version=f"gazemap {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     info = sub.add_parser("info", help="summarize a recording and list its problems")
-    info.add_argument("recording", type=Path)
+    info.add_argument("recording", type=Path, nargs="?")
     info.add_argument("--format", help="force a reader instead of detecting the format")
+    _generic_options(info)
 
     mp = sub.add_parser("map", help="map gaze onto reference images or a keyframe")
-    mp.add_argument("recording", type=Path)
+    mp.add_argument("recording", type=Path, nargs="?")
+    _generic_options(mp)
     src = mp.add_mutually_exclusive_group(required=True)
     src.add_argument("--reference", type=Path, action="append",
                      help="a reference image (repeat for several)")
@@ -84,6 +114,14 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("out", type=Path, help="a mapping output folder")
     rp.add_argument("--to", type=Path, help="HTML file (default OUT/report.html)")
 
+    ca = sub.add_parser("calibrate", help="camera intrinsics from a chessboard video")
+    ca.add_argument("video", type=Path)
+    ca.add_argument("--board", type=_size, default=(9, 6), help="inner corners, e.g. 9x6 (default)")
+    ca.add_argument("--square", type=float, default=25.0, help="square side in mm (default 25)")
+    ca.add_argument("--fisheye", action="store_true", help="fit the fisheye (Kannala-Brandt) model")
+    ca.add_argument("--max-views", type=int, default=40)
+    ca.add_argument("--out", type=Path, help="camera.json to write (default: beside the video)")
+
     syn = sub.add_parser("synth", help="render a synthetic recording with exact truth")
     syn.add_argument("out", type=Path, nargs="?")
     syn.add_argument("--scene", default="calm", help="scene name (see --list); default calm")
@@ -91,23 +129,27 @@ def _parser() -> argparse.ArgumentParser:
     syn.add_argument("--seconds", type=float, help="duration (default: the scene's own)")
     syn.add_argument("--size", type=_size, default=(1280, 720), help="WxH, default 1280x720")
     syn.add_argument("--seed", type=int, default=0)
+    syn.add_argument("--lens", choices=("fisheye", "pinhole"), default="fisheye",
+                     help="fisheye: the thesis's calibration (default); pinhole: radial-tangential")
     syn.add_argument("--gaze-rate", type=float, default=120.0, help="Hz, default 120")
     return p
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from .readers import open_recording
     from .recording import describe
 
-    rec = open_recording(args.recording, args.format)
+    rec = _open(args)
     summary, problems = describe(rec)
     labels = {
         "video": "video", "size": "size", "duration_s": "duration", "frames": "frames",
         "frame_rate_hz": "frame rate", "gaze_samples": "gaze samples", "gaze_rate_hz": "gaze rate",
         "low_confidence_share": "low confidence", "camera_model": "camera model",
-        "device": "device", "format": "format",
+        "device": "device", "format": "format", "clock": "clock",
+        "clock_offset_s": "gaze offset", "gaze_start_s": "gaze starts",
     }
-    units = {"duration_s": " s", "frame_rate_hz": " Hz", "gaze_rate_hz": " Hz"}
+    units = {"duration_s": " s", "frame_rate_hz": " Hz", "gaze_rate_hz": " Hz",
+             "clock_offset_s": " s (shift applied to put gaze on the video clock)",
+             "gaze_start_s": " s after the first frame"}
     for key, label in labels.items():
         value = summary[key]
         if key == "low_confidence_share":
@@ -139,7 +181,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from .progress import ProgressBar
 
     opt = SynthOptions(scene=args.scene, seconds=args.seconds, width=args.size[0],
-                       height=args.size[1], seed=args.seed, gaze_rate=args.gaze_rate)
+                       height=args.size[1], seed=args.seed, gaze_rate=args.gaze_rate, lens=args.lens)
     synthesize(args.out, opt, ProgressBar(f"rendering {args.scene}"))
     print(f"wrote {args.out} (scene {args.scene}; truth in {args.out / 'truth'}, "
           f"reference images in {args.out / 'references'})")
@@ -169,10 +211,9 @@ def _cmd_map(args: argparse.Namespace) -> int:
     from .mapping import AOI, keyframe_setup, load_aois, map_recording, write_result
     from .mapping.cache import default_cache_dir
     from .progress import ProgressBar
-    from .readers import open_recording
     from .references import load_reference
 
-    rec = open_recording(args.recording, args.format)
+    rec = _open(args)
     section = _section(rec, args)
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
@@ -295,7 +336,25 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth, "analyze": _cmd_analyze,
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import CalibrationConfig, calibrate_video, write_camera
+    from .progress import ProgressBar
+
+    cfg = CalibrationConfig(board=args.board, square=args.square, fisheye=args.fisheye,
+                            max_views=args.max_views)
+    cal = calibrate_video(args.video, cfg, ProgressBar("scanning", unit="frames"))
+    out = write_camera(cal.camera, args.out or args.video.with_name("camera.json"))
+    k = cal.camera.camera_matrix
+    print(f"{cal.camera.model} model from {cal.views} views ({cal.candidates} frames examined): "
+          f"RMS reprojection error {cal.rms:.3f} px, coverage {cal.coverage:.0%} of the image")
+    print(f"fx {k[0, 0]:.2f} fy {k[1, 1]:.2f} cx {k[0, 2]:.2f} cy {k[1, 2]:.2f}; "
+          f"distortion {', '.join(f'{v:.5f}' for v in cal.camera.dist_coeffs)}")
+    print(f"wrote {out}")
+    return 0
+
+
+COMMANDS = {"calibrate": _cmd_calibrate, "info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth,
+            "analyze": _cmd_analyze,
             "export": _cmd_export, "video": _cmd_video, "heatmap": _cmd_heatmap,
             "evaluate": _cmd_evaluate, "report": _cmd_report}
 

@@ -191,7 +191,8 @@ def _video_problems(rec: Recording) -> list[Problem]:
                            f"camera intrinsics scaled from {meta['camera_scaled_from']} to "
                            f"{rec.camera.width}x{rec.camera.height}"))
     if rec.camera.model == "none":
-        out.append(Problem("no_camera_model", "no camera model: raw pixels treated as undistorted"))
+        out.append(Problem("no_camera_model",
+                           "no camera model (no intrinsics found): raw pixels treated as undistorted"))
     return out
 
 
@@ -211,6 +212,10 @@ def describe(rec: Recording) -> tuple[dict[str, Any], list[Problem]]:
         "camera_model": rec.camera.model,
         "device": rec.metadata.get("device", "unknown"),
         "format": rec.metadata.get("format", "unknown"),
+        "clock": rec.metadata.get("clock", "one clock for gaze and video"),
+        "clock_offset_s": float(rec.metadata.get("clock_offset_s", 0.0)),
+        "gaze_start_s": float(g.timestamps[0] - rec.frame_times[0]) if len(g) else float("nan"),
     }
-    problems = _gap_problems(rec) + _coverage_problems(rec) + _video_problems(rec)
+    problems = [Problem("reader", str(w)) for w in rec.metadata.get("warnings", [])]
+    problems += _gap_problems(rec) + _coverage_problems(rec) + _video_problems(rec)
     return summary, problems

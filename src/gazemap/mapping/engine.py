@@ -167,7 +167,7 @@ class _Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        key = digest("anchor-v1", fingerprint_file(rec.video_path), rec.frame_times,
+        key = digest("anchor-v2", fingerprint_file(rec.video_path), rec.frame_times,
                      g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict(),
                      [(r.reference.name, r.reference.image, r.reference.mask) for r in prepared])
         self.cache = ChunkCache(cache_dir, key)

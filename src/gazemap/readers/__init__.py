@@ -43,7 +43,7 @@ def readers() -> dict[str, Reader]:
 
 
 def _load_builtin() -> None:
-    from . import native  # noqa: F401
+    from . import eyerectoo, native, pupil_cloud, pupil_core, tobii  # noqa: F401
 
 
 def open_recording(path: str | Path, format: str | None = None) -> Recording:

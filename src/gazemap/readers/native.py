@@ -29,6 +29,8 @@ from . import register
 __all__ = ["find_video", "read_native", "write_native", "fit_camera"]
 
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi", ".webm", ".mjpeg", ".h264")
+NOT_VIDEO = {".csv", ".json", ".npy", ".intrinsics", ".extrinsics", ".time", ".pldata", ".raw",
+             ".tsv", ".xml", ".txt", ".gz", ".bin", ".part"}
 
 
 def find_video(folder: Path, stem: str = "scene") -> Path:
@@ -36,7 +38,7 @@ def find_video(folder: Path, stem: str = "scene") -> Path:
         candidate = folder / f"{stem}{suffix}"
         if candidate.is_file():
             return candidate
-    others = sorted(p for p in folder.glob(f"{stem}.*") if p.suffix not in (".csv", ".json"))
+    others = sorted(p for p in folder.glob(f"{stem}.*") if p.suffix.lower() not in NOT_VIDEO)
     if others:
         return others[0]
     raise MissingFileError(f"no {stem}.* video found", folder)
@@ -80,12 +82,27 @@ def fit_camera(camera: CameraModel, info: VideoInfo, path: Path) -> tuple[Camera
     """The camera for the video's size: as is, scaled when only the scale differs,
     else a ConsistencyError naming ``path``."""
     if (camera.width, camera.height) == (info.width, info.height):
+        _check_centre(camera, path)
         return camera, False
     same_aspect = abs(camera.width / camera.height - info.width / info.height) < 0.01
     if not same_aspect:
         raise ConsistencyError(f"camera is {camera.width}x{camera.height} but the video "
                                f"{info.path.name} is {info.width}x{info.height}", path)
-    return camera.scaled(info.width, info.height), True
+    scaled = camera.scaled(info.width, info.height)
+    _check_centre(scaled, path)
+    return scaled, True
+
+
+def _check_centre(camera: CameraModel, path: Path) -> None:
+    """A calibration of another camera or resolution: its principal point lies far from
+    the centre of this video's frames (real lenses stay within a few percent)."""
+    if camera.model == "none":
+        return
+    cx, cy = camera.camera_matrix[0, 2], camera.camera_matrix[1, 2]
+    w, h = camera.width, camera.height
+    if abs(cx - (w - 1) / 2) > 0.2 * w or abs(cy - (h - 1) / 2) > 0.2 * h:
+        raise ConsistencyError(f"camera does not fit the video: principal point ({cx:.0f}, {cy:.0f}) "
+                               f"is far from the centre of its {w}x{h} frames", path)
 
 
 def read_native(folder: Path) -> Recording:

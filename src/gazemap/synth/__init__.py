@@ -41,6 +41,7 @@ class SynthOptions:
     gaze_noise_deg: float = 0.15  # angular sd of gaze noise
     low_confidence_share: float = 0.02
     crf: int = 21  # H.264 quality
+    lens: str = "fisheye"  # "fisheye" (the thesis's calibration) or "pinhole" (radial-tangential)
 
 
 def synthesize(out: str | Path, options: SynthOptions = SynthOptions(),

@@ -29,6 +29,19 @@ from .world import Array, Room
 SURFACES = {0: "wall", 1: "wall", 2: "wall", 3: "wall", 4: "floor", 5: "ceiling"}
 
 
+PINHOLE_LENS = CameraModel("pinhole", 1280, 720, THESIS_CAMERA.camera_matrix,
+                           np.array([-0.28, 0.09, 0.0004, -0.0003, -0.012]))
+"""A radial-tangential lens of about the thesis camera's field of view, for device
+formats that carry only that model (Neon, Invisible, Tobii)."""
+
+
+def synth_camera(opt: SynthOptions) -> CameraModel:
+    lens = {"fisheye": THESIS_CAMERA, "pinhole": PINHOLE_LENS}.get(opt.lens)
+    if lens is None:
+        raise ConfigError(f"lens must be fisheye or pinhole, not {opt.lens!r}")
+    return lens.scaled(opt.width, opt.height)
+
+
 def _check(opt: SynthOptions) -> None:
     if opt.scene not in SCENES:
         raise ConfigError(f"unknown scene {opt.scene!r} (known: {', '.join(SCENES)})")
@@ -43,7 +56,7 @@ def _check(opt: SynthOptions) -> None:
 def make_recording(out: Path, opt: SynthOptions,
                    progress: Callable[[int, int], None] | None = None) -> Path:
     _check(opt)
-    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    camera = synth_camera(opt)
     scene, seconds = build_scene(opt.scene, opt.seconds, opt.seed)
     traj = Trajectory(scene.plan, scene.path, seconds, opt.seed)
     rng = np.random.default_rng(opt.seed + 7919)
@@ -93,7 +106,7 @@ def _setup(opt: SynthOptions, seconds: float) -> None:
     """Build the scene, trajectory and renderer of ``opt`` in this process."""
     cv2.setNumThreads(1 if _STATE.get("worker") else cv2.getNumThreads())
     scene, _ = build_scene(opt.scene, seconds, opt.seed)
-    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    camera = synth_camera(opt)
     _STATE.update(renderer=Renderer(scene.room, camera, opt.seed), scene=scene, camera=camera,
                   traj=Trajectory(scene.plan, scene.path, seconds, opt.seed), opt=opt,
                   phases=np.random.default_rng([opt.seed, 1]).uniform(0, 2 * np.pi, 2))
@@ -108,7 +121,7 @@ def _render_video(path: Path, opt: SynthOptions, seconds: float, frame_rel: Arra
                   progress: Callable[[int, int], None] | None) -> tuple[pd.DataFrame, list[int]]:
     """Render and encode every frame.  Large clips are rendered by two worker processes
     that rebuild the same scene from the options (results do not depend on it)."""
-    camera = THESIS_CAMERA.scaled(opt.width, opt.height)
+    camera = synth_camera(opt)
     pixels = camera.width * camera.height * len(frame_rel)
     workers = min(2, os.cpu_count() or 1) if pixels > 3e7 else 1
     jobs = list(enumerate(frame_rel))

@@ -210,7 +210,11 @@ class AnchorTracker:
     # ------------------------------------------------------------------ public
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
                   on_frame: FrameHook | None = None, gaze_at: GazeAt | None = None) -> ChunkResult:
-        """Process ``count`` consecutive frames starting with a fresh search."""
+        """Process ``count`` consecutive frames starting with a fresh search.
+
+        OpenCV's random state is seeded with ``start`` so that a chunk gives the same
+        result however it is reached (cache, cluster worker, another run)."""
+        cv2.setRNGSeed(start)
         names = [r.reference.name for r in self.refs]
         hs = {n: np.full((count, 3, 3), np.nan) for n in names}
         st = {n: np.zeros(count, np.int8) for n in names}
