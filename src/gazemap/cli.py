@@ -77,6 +77,15 @@ def _parser() -> argparse.ArgumentParser:
     mp.add_argument("--format", help="force a reader instead of detecting the format")
     mp.add_argument("--cache-dir", type=Path, help="cache folder (default ~/.cache/gazemap)")
     mp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    mp.add_argument("--method", choices=("anchor", "chain"), default="anchor",
+                    help="anchor: registration against the reference (default); chain: the "
+                    "thesis's consecutive-frame chain to a keyframe (needs --keyframe)")
+
+    pc = sub.add_parser("precompute", help="fill the chain method's matrix cache for a whole video")
+    pc.add_argument("recording", type=Path, nargs="?")
+    pc.add_argument("--format", help="force a reader instead of detecting the format")
+    pc.add_argument("--cache-dir", type=Path, help="cache folder (default ~/.cache/gazemap)")
+    _generic_options(pc)
 
     an = sub.add_parser("analyze", help="fixations, AOI metrics, heatmaps and scanpaths of a mapping")
     an.add_argument("out", type=Path, help="a mapping output folder")
@@ -94,7 +103,9 @@ def _parser() -> argparse.ArgumentParser:
     vi.add_argument("out", type=Path, help="a mapping output folder")
     vi.add_argument("--recording", type=Path, help="the recording (default: the one mapped)")
     vi.add_argument("--format", help="force a reader for --recording")
-    vi.add_argument("--kind", choices=("scene", "reference", "all"), default="all")
+    vi.add_argument("--kind", choices=("scene", "reference", "chain", "all"), default="all",
+                    help="chain: the thesis's tracking visualization (--method chain mappings); "
+                    "all: every kind that applies")
 
     hm = sub.add_parser("heatmap", help="one heatmap of a reference over several mappings")
     hm.add_argument("outs", type=Path, nargs="+", help="mapping output folders")
@@ -208,13 +219,24 @@ def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
-    from .mapping import AOI, keyframe_setup, load_aois, map_recording, write_result
+    from .mapping import AOI, keyframe_setup, load_aois, map_recording
     from .mapping.cache import default_cache_dir
     from .progress import ProgressBar
     from .references import load_reference
 
     rec = _open(args)
     section = _section(rec, args)
+    cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
+    if args.method == "chain":
+        from .mapping.chain import map_chain
+
+        if args.keyframe is None:
+            raise GazemapError("the chain method maps onto a keyframe: give --keyframe N")
+        name = f"keyframe_{args.keyframe}"
+        raw = load_aois(args.aois, [name]) if args.aois else None
+        result = map_chain(rec, args.keyframe, raw, frames=section, cache_dir=cache,
+                           progress=ProgressBar("chaining"))
+        return _written(result, args.out)
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
@@ -224,15 +246,32 @@ def _cmd_map(args: argparse.Namespace) -> int:
         refs = [load_reference(p) for p in args.reference]
         aois = [AOI(a["name"], a["reference"], a["corners"])
                 for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
-    cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"))
-    write_result(result, args.out)
+    return _written(result, args.out)
+
+
+def _written(result, out: Path) -> int:
+    from .mapping import write_result
+
+    write_result(result, out)
     counts = result.run["status_counts"]
     total = max(1, sum(counts.values()))
     print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "
           f"frames/s: " + ", ".join(f"{k} {v / total:.1%}" for k, v in counts.items()))
-    print(f"wrote {args.out}")
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_precompute(args: argparse.Namespace) -> int:
+    from .mapping.cache import default_cache_dir
+    from .mapping.chain import precompute
+    from .progress import ProgressBar
+
+    rec = _open(args)
+    cache = args.cache_dir or default_cache_dir()
+    n = precompute(rec, cache, progress=ProgressBar("precomputing"))
+    print(f"{n} frame-pair matrices cached in {cache / 'chain'}")
     return 0
 
 
@@ -276,16 +315,22 @@ def _cmd_video(args: argparse.Namespace) -> int:
     from .mapping import read_result
     from .progress import ProgressBar
     from .readers import open_recording
-    from .viz import write_reference_video, write_scene_video
+    from .viz import write_chain_video, write_reference_video, write_scene_video
 
     result = read_result(args.out)
-    if args.kind in ("scene", "all"):
+    chain = result.run.get("method") == "chain"
+    if args.kind in ("scene", "chain", "all"):
         src = args.recording or Path(result.run.get("recording", ""))
         if not src.exists():
             raise MissingFileError("recording not found (give --recording)", src)
         rec = open_recording(src, args.format)
-        path = write_scene_video(result, rec, args.out / "scene_video.mp4", ProgressBar("scene video"))
-        print(f"wrote {path}")
+        if args.kind in ("scene", "all"):
+            path = write_scene_video(result, rec, args.out / "scene_video.mp4", ProgressBar("scene video"))
+            print(f"wrote {path}")
+        if args.kind == "chain" or (args.kind == "all" and chain):
+            path = write_chain_video(result, rec, args.out / "chain_tracking.mp4",
+                                     ProgressBar("tracking video"))
+            print(f"wrote {path}")
     if args.kind in ("reference", "all"):
         for ref in result.references:
             path = write_reference_video(result, ref.name, args.out / ref.name / "reference_view.mp4",
@@ -353,10 +398,11 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"calibrate": _cmd_calibrate, "info": _cmd_info, "map": _cmd_map, "synth": _cmd_synth,
-            "analyze": _cmd_analyze,
-            "export": _cmd_export, "video": _cmd_video, "heatmap": _cmd_heatmap,
-            "evaluate": _cmd_evaluate, "report": _cmd_report}
+COMMANDS = {
+    "info": _cmd_info, "map": _cmd_map, "precompute": _cmd_precompute, "synth": _cmd_synth,
+    "calibrate": _cmd_calibrate, "analyze": _cmd_analyze, "export": _cmd_export, "video": _cmd_video,
+    "heatmap": _cmd_heatmap, "evaluate": _cmd_evaluate, "report": _cmd_report,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

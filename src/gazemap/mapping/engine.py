@@ -38,7 +38,9 @@ __all__ = ["MapConfig", "MappingResult", "map_recording", "keyframe_setup", "STA
 
 Array = NDArray[np.float64]
 STATUSES = ("mapped", "not_visible", "occluded", "low_confidence", "outside_video")
-TRACK_STATUS = {0: "lost", 1: "registered", 2: "tracked"}
+TRACK_STATUS = {0: "lost", 1: "registered", 2: "tracked", 3: "corrected", 4: "repeated"}
+"""Per-frame status names; 3 and 4 are the chain method's (composed through nearby frames;
+the previous transform repeated)."""
 Progress = Callable[[int, int], None]
 
 
@@ -140,16 +142,24 @@ def map_recording(
         "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached,
         "frames_per_second": n_frames / max(timings["total_s"], 1e-9), "timings": timings,
         "config": config.to_dict(), "references": names,
-        "undistorted_camera_matrix": p.tolist(), "camera": recording.camera.to_dict(),
-        "first_frame_time": float(recording.frame_times[0]),
-        "frame_rate": recording.frame_rate,
-        "recording": str(recording.metadata.get("root", recording.video_path.parent)),
-        "recording_format": recording.metadata.get("format", "unknown"),
+        "undistorted_camera_matrix": p.tolist(),
     })
-    g = recording.gaze
+    finish(result, recording)
+    return result
+
+
+def finish(result: MappingResult, rec: Recording) -> None:
+    """Add what analyses and videos need later: the recording, its camera and clock, and
+    the input gaze in raw scene pixels."""
+    result.run.update({
+        "camera": rec.camera.to_dict(), "first_frame_time": float(rec.frame_times[0]),
+        "frame_rate": rec.frame_rate,
+        "recording": str(Path(rec.metadata.get("root", rec.video_path.parent)).resolve()),
+        "recording_format": rec.metadata.get("format", "unknown"),
+    })
+    g = rec.gaze
     result.scene_gaze = pd.DataFrame({"timestamp": g.timestamps, "x": g.xy[:, 0], "y": g.xy[:, 1],
                                       "confidence": g.confidence})
-    return result
 
 
 # ---------------------------------------------------------------------------- registration

@@ -11,6 +11,7 @@ from .._io import atomic_file
 from ..analysis import Analysis
 from ..errors import ConfigError
 from ..mapping.engine import MappingResult
+from .chain_video import write_chain_video
 from .heatmap import (
     HeatmapConfig,
     density,
@@ -24,7 +25,7 @@ from .video import write_reference_video, write_scene_video
 
 __all__ = ["HeatmapConfig", "density", "sample_density", "fixation_density", "render_heatmap",
            "render_scanpath", "write_heatmaps", "aggregate_heatmap", "write_png", "report_html",
-           "write_report", "write_scene_video", "write_reference_video"]
+           "write_report", "write_scene_video", "write_reference_video", "write_chain_video"]
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:
