@@ -1,11 +1,15 @@
-"""Accuracy and speed of gazemap's default mapping beside the naive per-frame-SIFT peer.
+"""Accuracy and speed of gazemap's default mapping beside the naive per-frame-SIFT peer
+and the thesis's chained method.
 
     python bench/bench_mapping.py [--scenes calm fast crowd walk] [--seed 1] [--out bench_out]
+                                  [--no-naive] [--no-chain]
 
 Renders each scene once (1280x720, the scene's default length; kept in --out and
-reused), maps it with every painting as a reference by both methods, scores both
+reused).  Reference mode: maps it with every painting as a reference by gazemap and the
+naive peer.  Keyframe mode (the thesis's workflow): maps it onto the synthetic
+keyframe with its paintings as ROIs by gazemap and by ``--method chain``.  Scores all
 against the truth, then times the whole job (decode, track, map, write) with one
-reference for both on the calm clip.  Prints a Markdown table.
+reference for gazemap and the peer on the calm clip.  Prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from naive import naive_map  # noqa: E402
 
 from gazemap import __version__, open_recording  # noqa: E402
-from gazemap.mapping import map_recording, write_result  # noqa: E402
+from gazemap.mapping import keyframe_setup, map_recording, write_result  # noqa: E402
+from gazemap.mapping.chain import map_chain  # noqa: E402
 from gazemap.references import load_reference  # noqa: E402
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
-from gazemap.synth.score import score_mapping  # noqa: E402
+from gazemap.synth.score import score_keyframe, score_mapping  # noqa: E402
 
 KEYS = ("f1", "located", "median_err_pct", "p95_err_pct", "false_visible", "drift_ratio")
 
@@ -78,6 +83,38 @@ def accuracy(scenes: list[str], out: Path, seed: int, naive: bool) -> list[dict]
     return rows
 
 
+def keyframe_accuracy(scenes: list[str], out: Path, seed: int, chain: bool) -> list[dict]:
+    """Keyframe mode: gazemap's default method and the thesis's chain, same keyframe and ROIs."""
+    rows = []
+    for scene in scenes:
+        path = _recording(out, scene, seed)
+        rec = open_recording(path)
+        kf = json.loads((path / "truth" / "keyframe_aois.json").read_text())
+        aspect = {}
+        for a in kf["aois"]:
+            img = cv2.imread(str(path / "references" / f"{a['name']}.png"))
+            aspect[a["name"]] = img.shape[0] / img.shape[1]
+        ref, aois = keyframe_setup(rec, kf["keyframe"], kf["aois"])
+        ours = map_recording(rec, [ref], aois)
+        rows.append({"scene": scene, "method": "gazemap (keyframe)", "refs": len(aois),
+                     "fps": ours.run["frames_per_second"], **score_keyframe(path, ours.gaze, aspect)})
+        if chain:
+            thesis = map_chain(rec, kf["keyframe"], kf["aois"])
+            rows.append({"scene": scene, "method": f"chain ({thesis.run['features']})", "refs": len(aois),
+                         "fps": thesis.run["frames_per_second"], **score_keyframe(path, thesis.gaze, aspect)})
+        print(json.dumps(rows[-2:] if chain else rows[-1:], default=float), file=sys.stderr)
+    return rows
+
+
+def _table(rows: list[dict], what: str) -> None:
+    print(f"| scene | method | {what} | F1 | located | median err % | p95 err % | false visible | "
+          "drift (last/first fifth) | frames/s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scene']} | {r['method']} | {r['refs']} | " + " | ".join(_fmt(r.get(k)) for k in KEYS)
+              + f" | {r['fps']:.1f} |")
+
+
 def speed(out: Path, seed: int) -> tuple[float, float]:
     """Whole job with one reference: gazemap (map + write) and the naive peer."""
     path = _recording(out, "calm", seed)
@@ -101,16 +138,19 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     ap.add_argument("--no-naive", action="store_true", help="skip the naive peer's accuracy runs")
+    ap.add_argument("--no-chain", action="store_true", help="skip the thesis's chain method")
+    ap.add_argument("--no-keyframe", action="store_true", help="skip keyframe mode altogether")
     args = ap.parse_args()
     rows = accuracy(args.scenes, args.out, args.seed, not args.no_naive)
+    kf_rows = [] if args.no_keyframe else keyframe_accuracy(args.scenes, args.out, args.seed,
+                                                            not args.no_chain)
     ours, peer = speed(args.out, args.seed)
     print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
-    print("| scene | method | refs | F1 | located | median err % | p95 err % | false visible | "
-          "drift (last/first fifth) | frames/s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['scene']} | {r['method']} | {r['refs']} | " + " | ".join(_fmt(r.get(k)) for k in KEYS)
-              + f" | {r['fps']:.1f} |")
+    print("Reference mode (every painting a reference):\n")
+    _table(rows, "refs")
+    if kf_rows:
+        print("\nKeyframe mode (the synthetic keyframe, its paintings as ROIs):\n")
+        _table(kf_rows, "ROIs")
     print(f"\nWhole job, 1280x720, one reference, calm clip: gazemap {ours:.1f} frames/s, "
           f"naive SIFT {peer:.1f} frames/s, ratio {ours / peer:.1f}x")
 

@@ -177,7 +177,7 @@ class _Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        key = digest("anchor-v2", fingerprint_file(rec.video_path), rec.frame_times,
+        key = digest("anchor-v3", fingerprint_file(rec.video_path), rec.frame_times,
                      g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict(),
                      [(r.reference.name, r.reference.image, r.reference.mask) for r in prepared])
         self.cache = ChunkCache(cache_dir, key)
@@ -194,16 +194,22 @@ class _Job:
         inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
         occl = {n: np.full(n_gaze, np.nan) for n in names}
         cached, done = 0, 0
+        ahead = self.cfg.tracker.backfill_frames
         with VideoReader(self.rec.video_path) as reader:
             gen: Iterator[tuple[int, NDArray[np.uint8]]] | None = None
+            kept: list[tuple[int, NDArray[np.uint8]]] = []
             next_index = -1
             for c in range(first, last + 1):
                 a, b = c * size, min((c + 1) * size, self.rec.frame_count)
                 data = self.cache.load(c)
                 if data is None:
                     if gen is None or next_index != a:
-                        gen = reader.frames(a, c_stop)
-                    data = self._compute(itertools.islice(gen, b - a), a, b - a)
+                        gen, kept = reader.frames(a, self.rec.frame_count), []
+                    extra = min(ahead, self.rec.frame_count - b)
+                    frames = list(kept) + [(i, f.copy()) for i, f in
+                                           itertools.islice(gen, b - a + extra - len(kept))]
+                    kept = frames[b - a:]
+                    data = self._compute(iter(frames), a, b - a, extra)
                     next_index = b
                     self.cache.save(c, data)
                 else:
@@ -221,19 +227,24 @@ class _Job:
                 {n: inl[n][sl] for n in names}, occl, cached)
 
     def _compute(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], start: int,
-                 count: int) -> dict[str, np.ndarray]:
+                 count: int, ahead: int = 0) -> dict[str, np.ndarray]:
+        """Register ``count`` frames from ``start``; ``ahead`` more frames are processed
+        (and discarded) so that a reference found just after the chunk is followed back
+        into its last frames, as it would be inside a chunk."""
         names = [r.reference.name for r in self.prepared]
         scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
 
         def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
             if self.cancel is not None and self.cancel():
                 raise CancelledError("cancelled by the user")
-            self._occlusion(index, gray, hs, scores)
+            if index < start + count:
+                self._occlusion(index, gray, hs, scores)
 
-        res: ChunkResult = self.tracker.run_chunk(frames, start, count, on_frame, self._gaze_at)
+        res: ChunkResult = self.tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at)
         out: dict[str, np.ndarray] = {}
         for j, n in enumerate(names):
-            out[f"h{j}"], out[f"s{j}"], out[f"i{j}"] = res.homographies[n], res.status[n], res.inliers[n]
+            out[f"h{j}"] = res.homographies[n][:count]
+            out[f"s{j}"], out[f"i{j}"] = res.status[n][:count], res.inliers[n][:count]
             idx = np.concatenate([s[0] for s in scores[n]]) if scores[n] else np.zeros(0, np.intp)
             val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
             out[f"oi{j}"], out[f"ov{j}"] = idx, val

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["score_mapping", "truth_annotations"]
+__all__ = ["score_mapping", "score_keyframe", "truth_annotations"]
 
 
 def _f1(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -75,6 +75,40 @@ def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd
     out["false_visible"] = fv_num / fv_den if fv_den else 0.0
     if err.size > 20:
         order = np.argsort(tt)
+        k = max(1, len(order) // 5)
+        first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
+        out["drift_ratio"] = float(last / first) if first > 0 else float("nan")
+    return out
+
+
+def score_keyframe(rec_dir: Path, gaze: pd.DataFrame, aspect: dict[str, float]) -> dict[str, Any]:
+    """Accuracy of a keyframe-mode mapping whose AOIs are the paintings of
+    ``truth/keyframe_aois.json`` (``aspect``: painting height / width).
+
+    AOI hits as in :func:`score_mapping`, counting only those paintings; the location
+    error of correct hits is measured in AOI coordinates and given in % of the
+    painting's width; ``located`` is the share of samples truly on those paintings
+    that were mapped (not reported as not visible, occluded or outside the video).
+    """
+    truth = pd.read_csv(rec_dir / "truth" / "gaze.csv", keep_default_na=False)
+    ok = gaze["confidence"].to_numpy() >= 0.6
+    t_aoi = truth["aoi"].astype(str).to_numpy()
+    t_aoi = np.where(np.isin(t_aoi, list(aspect)), t_aoi, "")
+    pred = gaze["aoi"].fillna("").astype(str).to_numpy()
+    out: dict[str, Any] = _f1(pred[ok], t_aoi[ok])
+    on = ok & (t_aoi != "")
+    out["located"] = float(np.mean(gaze["status"].to_numpy()[on] == "mapped")) if on.any() else float("nan")
+    hit = on & (pred == t_aoi)
+    du = gaze["aoi_x"].to_numpy()[hit] - pd.to_numeric(truth["aoi_x"], errors="coerce").to_numpy()[hit]
+    dv = gaze["aoi_y"].to_numpy()[hit] - pd.to_numeric(truth["aoi_y"], errors="coerce").to_numpy()[hit]
+    ratio = np.array([aspect[n] for n in t_aoi[hit]])
+    err = np.hypot(du, dv * ratio) * 100
+    err = err[np.isfinite(err)]
+    out["median_err_pct"] = float(np.median(err)) if err.size else float("nan")
+    out["p95_err_pct"] = float(np.percentile(err, 95)) if err.size else float("nan")
+    if err.size > 20:
+        t = gaze["timestamp"].to_numpy()[hit][np.isfinite(np.hypot(du, dv))]
+        order = np.argsort(t)
         k = max(1, len(order) // 5)
         first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
         out["drift_ratio"] = float(last / first) if first > 0 else float("nan")

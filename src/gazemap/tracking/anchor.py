@@ -90,6 +90,17 @@ def _extrapolate(later: list[Array]) -> Array | None:
     return h / h[2, 2]
 
 
+def _line_kernel(v: Array) -> NDArray[np.float32]:
+    """A normalized kernel averaging along the segment ``v`` (px), centred."""
+    n = int(np.ceil(np.hypot(*v))) | 1
+    k = np.zeros((n, n), np.float32)
+    c = (n - 1) / 2
+    for t in np.linspace(-0.5, 0.5, 2 * n):
+        x, y = c + t * v[0], c + t * v[1]
+        k[int(round(y)), int(round(x))] += 1.0
+    return k / k.sum()
+
+
 def _match_levels(img: NDArray[np.uint8], like: NDArray[np.uint8],
                   sel: NDArray[np.bool_]) -> NDArray[np.uint8]:
     """``img`` with the mean and spread of ``like`` over ``sel`` (exposure differences)."""
@@ -222,13 +233,17 @@ class AnchorTracker:
         states = {n: _State() for n in names}
         self.gate = MotionGate(self.camera.width, self.camera.height)
         history: deque[NDArray[np.uint8]] = deque(maxlen=self.cfg.backfill_frames + 1)
+        self.gaze_history: deque[Array | None] = deque(maxlen=self.cfg.backfill_frames + 1)
         prev = None
         for index, frame in frames:
             k = index - start
             gray = np.ascontiguousarray(frame)
             history.append(gray)
             self.gate.update(gray)
-            search = _Searches(self, gray, gaze_at(index) if gaze_at is not None else None)
+            gaze = gaze_at(index) if gaze_at is not None else None
+            self.gaze_history.append(None if gaze is None else
+                                     self.camera.undistorted_from_raw(gaze[None], self.p)[0])
+            search = _Searches(self, gray, gaze)
             for ref in self.refs:
                 n = ref.reference.name
                 status, count_in = self._step(ref, states[n], gray, prev, search)
@@ -264,8 +279,7 @@ class AnchorTracker:
                 break
             count = self._track(back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
             if count < self.cfg.min_tracked:
-                back.h = _extrapolate(later)
-                if back.h is None or not self._refine(ref, back, frames[-step - 1], levels=3):
+                if not self._realign(ref, back, frames[-step - 1], later, step):
                     break
                 count = len(back.raw)
             assert back.h is not None
@@ -413,11 +427,54 @@ class AnchorTracker:
                 self._seed(ref, s, gray)
         return est
 
+    def _realign(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], later: list[Array],
+                 step: int) -> bool:
+        """Align the reference in a frame (``step`` frames before the newest) where tracking
+        back failed, starting from where it is predicted: moved as the gaze moved (the eye
+        keeps fixating the reference while the head turns) or as in the two later frames."""
+        guesses = []
+        g = self.gaze_history
+        if len(g) > step and g[-step - 1] is not None and g[-step] is not None:
+            shift = np.eye(3)
+            shift[:2, 2] = g[-step] - g[-step - 1]  # frame j -> frame j+1, by the gaze
+            guesses.append(later[0] @ shift)
+        extrapolated = _extrapolate(later)
+        if extrapolated is not None:
+            guesses.append(extrapolated)
+        for h in guesses:
+            s.h = h / h[2, 2]
+            if self._refine_blurred(ref, s, gray, later[0]):
+                return True
+        return False
+
+    def _refine_blurred(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                        h_next: Array) -> bool:
+        """:meth:`_refine` for a frame that may be smeared by motion: the warped reference
+        is smeared alike, along the reference's motion to the next frame (``h_next``),
+        over each share of the frame interval in ``TrackerConfig.blur_shares``."""
+        if self._refine(ref, s, gray, levels=3):
+            return True
+        assert s.h is not None
+        h0 = s.h
+        a, b = self._outline_raw(ref, h0), self._outline_raw(ref, h_next)
+        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+        if not ok.any():
+            return False
+        d = np.median(b[ok] - a[ok], axis=0)
+        for share in self.cfg.blur_shares:
+            s.h = h0
+            if self._refine(ref, s, gray, levels=3, blur=d * share):
+                return True
+        s.h = h0
+        return False
+
     def _refine(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                levels: int = 2) -> bool:
+                levels: int = 2, blur: Array | None = None) -> bool:
         """Align the reference, warped into the frame by ``s.h``, to the frame with
         Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
-        On success ``s.h`` is re-estimated from them and they become the tracked points."""
+        ``blur`` (px, a vector) smears the warped reference along a line first, as motion
+        smears the frame.  On success ``s.h`` is re-estimated from the correspondences
+        and they become the tracked points."""
         assert s.h is not None
         raw = self._outline_raw(ref, s.h)
         ok = np.isfinite(raw).all(axis=1)
@@ -442,7 +499,15 @@ class AnchorTracker:
         if np.count_nonzero(inside) < 400:
             return False
         sel = inside > 0
+        if blur is not None and np.hypot(*blur) >= 2.0:
+            warped = cv2.filter2D(warped, -1, _line_kernel(blur))
+            inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
+            sel = inside > 0
+            if np.count_nonzero(inside) < 400:
+                return False
         warped = _match_levels(warped, crop, sel)
+        if blur is not None:
+            return self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0)
         area = float(np.count_nonzero(sel))
         spacing = max(3.0, 0.5 * np.sqrt(area / self.cfg.track_points))
         pts = cv2.goodFeaturesToTrack(warped, self.cfg.track_points, 0.005, spacing, mask=inside,
@@ -477,6 +542,43 @@ class AnchorTracker:
         keep = np.nonzero(fin)[0][inl]
         s.raw = frame_raw[keep].astype(np.float32).reshape(-1, 1, 2)
         s.ref = ref_xy[keep]
+        s.velocity = np.zeros_like(s.raw)
+        return True
+
+    def _refine_ecc(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
+                    crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
+                    my: NDArray[np.float32], x0: int, y0: int) -> bool:
+        """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the smeared warped
+        reference to the smeared frame: corners and blobs are gone, intensities remain."""
+        warp = np.eye(3, dtype=np.float32)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-5)
+        try:
+            cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, inside, 5)
+        except cv2.error:
+            return False
+        if cc < self.cfg.blur_min_correlation:
+            return False
+        hh, ww = warped.shape
+        gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12), np.linspace(0, hh - 1, 12))
+        tpl = np.column_stack([gx.ravel(), gy.ravel()])
+        keep = inside[tpl[:, 1].astype(int), tpl[:, 0].astype(int)] > 0
+        tpl = tpl[keep]
+        if len(tpl) < self.cfg.min_inliers:
+            return False
+        frame_xy = apply(warp.astype(np.float64), tpl) + [x0, y0]
+        ref_xy = np.column_stack([mx[tpl[:, 1].astype(int), tpl[:, 0].astype(int)],
+                                  my[tpl[:, 1].astype(int), tpl[:, 0].astype(int)]])
+        und = self.camera.undistorted_from_raw(frame_xy, self.p)
+        fin = np.isfinite(und).all(axis=1)
+        est, _ = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px,
+                          self.cfg.min_inliers, 0.5)
+        if est:
+            est = self._validated(est, ref)
+        if not est:
+            return False
+        s.h = est.h
+        s.raw = frame_xy[fin].astype(np.float32).reshape(-1, 1, 2)
+        s.ref = ref_xy[fin]
         s.velocity = np.zeros_like(s.raw)
         return True
 

@@ -76,6 +76,12 @@ class TrackerConfig:
     """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
     backfill_frames: int = 30
     """Frames a newly found reference is tracked back through, where it was missed (frames)."""
+    blur_shares: tuple[float, ...] = (0.33, 0.66)
+    """Shares of the motion between frames tried as the length of the motion blur when a
+    smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
+    blur_min_correlation: float = 0.95
+    """Smallest correlation of a smeared frame with the smeared reference for the dense
+    alignment to count (ECC's coefficient, -1..1)."""
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
@@ -83,6 +89,8 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, tuple) and any(v <= 0 for v in value):
+                raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
             if isinstance(value, int | float) and value <= 0:
                 raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
         if not 0 < self.ratio < 1 or not 0 < self.search_scale <= 1:
