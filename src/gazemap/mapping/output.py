@@ -26,6 +26,7 @@ import pandas as pd
 
 from .._io import atomic_dir, read_table
 from ..errors import FormatError, MissingFileError
+from ..readers._common import read_json
 from ..references import Reference
 from .aoi import AOI
 from .engine import MappingResult
@@ -60,10 +61,7 @@ def write_result(result: MappingResult, out: Path) -> Path:
 def _json(path: Path) -> dict:
     if not path.is_file():
         raise MissingFileError("file not found (is this a gazemap map output folder?)", path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        raise FormatError("not valid JSON", path) from None
+    data = read_json(path)
     if not isinstance(data, dict):
         raise FormatError("expected a JSON object", path)
     return data

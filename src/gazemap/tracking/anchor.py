@@ -529,7 +529,11 @@ class AnchorTracker:
                                             cv2.INTER_LINEAR).ravel(),
                                   cv2.remap(my, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
                                             cv2.INTER_LINEAR).ravel()])
-        frame_raw = nxt.reshape(-1, 2)[good] + [x0, y0]
+        return self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
+
+    def _adopt(self, ref: PreparedReference, s: _State, frame_raw: Array, ref_xy: Array) -> bool:
+        """Take the homography of correspondences (raw frame pixels, reference pixels) when
+        it is valid; its inliers become the tracked points."""
         und = self.camera.undistorted_from_raw(frame_raw, self.p)
         fin = np.isfinite(und).all(axis=1)
         est, inl = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px,
@@ -568,19 +572,7 @@ class AnchorTracker:
         frame_xy = apply(warp.astype(np.float64), tpl) + [x0, y0]
         ref_xy = np.column_stack([mx[tpl[:, 1].astype(int), tpl[:, 0].astype(int)],
                                   my[tpl[:, 1].astype(int), tpl[:, 0].astype(int)]])
-        und = self.camera.undistorted_from_raw(frame_xy, self.p)
-        fin = np.isfinite(und).all(axis=1)
-        est, _ = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px,
-                          self.cfg.min_inliers, 0.5)
-        if est:
-            est = self._validated(est, ref)
-        if not est:
-            return False
-        s.h = est.h
-        s.raw = frame_xy[fin].astype(np.float32).reshape(-1, 1, 2)
-        s.ref = ref_xy[fin]
-        s.velocity = np.zeros_like(s.raw)
-        return True
+        return self._adopt(ref, s, frame_xy, ref_xy)
 
     def _ref_maps(self, h: Array, x0: int, y0: int, x1: int, y1: int,
                   step: int = 8) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
