@@ -49,7 +49,11 @@ def run(out: Path) -> int:
     truth = pd.read_csv(rec / "truth" / "gaze.csv", keep_default_na=False)
     first = pd.read_csv(rec / "scene_timestamps.csv")["timestamp"].iloc[0]
     truth_annotations(truth, first).to_csv(annotations, index=False, float_format="%.6f")
-    steps = [["analyze", str(mapped)], ["export", str(mapped)],
+    mapped_gaze = pd.read_csv(mapped / "gaze.csv", keep_default_na=False)
+    busiest = mapped_gaze.loc[mapped_gaze["status"] == "mapped", "reference"].mode().iloc[0]
+    steps = [["analyze", str(mapped)],
+             ["heatmap", str(mapped), "--reference", busiest, "--out", str(out / f"heatmap_{busiest}.png")],
+             ["export", str(mapped)],
              ["export", str(mapped), "--format", "parquet"], ["video", str(mapped)],
              ["evaluate", str(mapped), "--annotations", str(annotations)], ["report", str(mapped)]]
     for step in steps:
@@ -59,7 +63,8 @@ def run(out: Path) -> int:
     print(f"\ndemo outputs are in {out.resolve()}: the recording with its truth in {rec.name}/; "
           f"the mapping in {mapped.name}/ (gaze.csv, fixations.csv, aoi_metrics.csv, report.html, "
           "scene_video.mp4, export/, one folder per reference with heatmaps, scanpath and "
-          "reference view); annotations.csv is the truth written as hand annotations")
+          "reference view); annotations.csv is the truth written as hand annotations; "
+          f"heatmap_{busiest}.png is the heatmap command's output (any number of mappings)")
     return 0
 
 

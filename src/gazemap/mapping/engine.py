@@ -194,7 +194,7 @@ class _Job:
         inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
         occl = {n: np.full(n_gaze, np.nan) for n in names}
         cached, done = 0, 0
-        ahead = self.cfg.tracker.backfill_frames
+        ahead = self.cfg.tracker.chunk_lookahead
         with VideoReader(self.rec.video_path) as reader:
             gen: Iterator[tuple[int, NDArray[np.uint8]]] | None = None
             kept: list[tuple[int, NDArray[np.uint8]]] = []
@@ -206,10 +206,10 @@ class _Job:
                     if gen is None or next_index != a:
                         gen, kept = reader.frames(a, self.rec.frame_count), []
                     extra = min(ahead, self.rec.frame_count - b)
-                    frames = list(kept) + [(i, f.copy()) for i, f in
-                                           itertools.islice(gen, b - a + extra - len(kept))]
-                    kept = frames[b - a:]
-                    data = self._compute(iter(frames), a, b - a, extra)
+                    tail: list[tuple[int, NDArray[np.uint8]]] = []
+                    frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
+                    data = self._compute(frames, a, b - a, extra)
+                    kept = tail
                     next_index = b
                     self.cache.save(c, data)
                 else:
@@ -240,7 +240,8 @@ class _Job:
             if index < start + count:
                 self._occlusion(index, gray, hs, scores)
 
-        res: ChunkResult = self.tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at)
+        res: ChunkResult = self.tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
+                                                  core=count)
         out: dict[str, np.ndarray] = {}
         for j, n in enumerate(names):
             out[f"h{j}"] = res.homographies[n][:count]
@@ -276,6 +277,20 @@ class _Job:
                 s = patch_scores(gray, self.pyramids[ref.reference.name], h, self.rec.camera, self.p,
                                  g.xy[idx[on]], self.cfg.occlusion)
                 scores[ref.reference.name].append((idx[on], s))
+
+
+Frames = Iterator[tuple[int, NDArray[np.uint8]]]
+
+
+def _with_tail(kept: list[tuple[int, NDArray[np.uint8]]], frames: Frames, stop: int,
+               tail: list[tuple[int, NDArray[np.uint8]]]) -> Frames:
+    """``kept`` then ``frames``, decoded as they are asked for; frames from ``stop`` on are
+    also collected in ``tail`` (the next chunk starts with them).  Luma views hold their
+    decoder buffer, so they stay valid."""
+    for item in itertools.chain(kept, frames):
+        if item[0] >= stop:
+            tail.append(item)
+        yield item
 
 
 # ---------------------------------------------------------------------------- gaze mapping

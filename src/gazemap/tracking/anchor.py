@@ -220,11 +220,15 @@ class AnchorTracker:
 
     # ------------------------------------------------------------------ public
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
-                  on_frame: FrameHook | None = None, gaze_at: GazeAt | None = None) -> ChunkResult:
+                  on_frame: FrameHook | None = None, gaze_at: GazeAt | None = None,
+                  core: int | None = None) -> ChunkResult:
         """Process ``count`` consecutive frames starting with a fresh search.
 
-        OpenCV's random state is seeded with ``start`` so that a chunk gives the same
-        result however it is reached (cache, cluster worker, another run)."""
+        With ``core``, frames from ``core`` on are a look-ahead: processing stops there
+        unless a reference is lost at frame ``core - 1``, and once every such reference
+        has been found again (and followed back).  OpenCV's random state is seeded with
+        ``start`` so that a chunk gives the same result however it is reached (cache,
+        cluster worker, another run)."""
         cv2.setRNGSeed(start)
         names = [r.reference.name for r in self.refs]
         hs = {n: np.full((count, 3, 3), np.nan) for n in names}
@@ -237,6 +241,10 @@ class AnchorTracker:
         prev = None
         for index, frame in frames:
             k = index - start
+            if core is not None and k >= core:
+                missing = [n for n in names if st[n][core - 1] == LOST and not st[n][core - 1:k].any()]
+                if not missing:
+                    break
             gray = np.ascontiguousarray(frame)
             history.append(gray)
             self.gate.update(gray)

@@ -85,6 +85,9 @@ class TrackerConfig:
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
+    chunk_lookahead: int = 15
+    """Frames past a chunk's end searched for references lost at its end, to follow them
+    back into the chunk when found (frames)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
