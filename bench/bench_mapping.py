@@ -140,17 +140,22 @@ def main() -> None:
     ap.add_argument("--no-naive", action="store_true", help="skip the naive peer's accuracy runs")
     ap.add_argument("--no-chain", action="store_true", help="skip the thesis's chain method")
     ap.add_argument("--no-keyframe", action="store_true", help="skip keyframe mode altogether")
+    ap.add_argument("--keyframe-only", action="store_true",
+                    help="only keyframe mode (gazemap beside the chain), no speed run")
     args = ap.parse_args()
-    rows = accuracy(args.scenes, args.out, args.seed, not args.no_naive)
+    rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive)
     kf_rows = [] if args.no_keyframe else keyframe_accuracy(args.scenes, args.out, args.seed,
                                                             not args.no_chain)
-    ours, peer = speed(args.out, args.seed)
     print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
-    print("Reference mode (every painting a reference):\n")
-    _table(rows, "refs")
+    if rows:
+        print("Reference mode (every painting a reference):\n")
+        _table(rows, "refs")
     if kf_rows:
         print("\nKeyframe mode (the synthetic keyframe, its paintings as ROIs):\n")
         _table(kf_rows, "ROIs")
+    if args.keyframe_only:
+        return
+    ours, peer = speed(args.out, args.seed)
     print(f"\nWhole job, 1280x720, one reference, calm clip: gazemap {ours:.1f} frames/s, "
           f"naive SIFT {peer:.1f} frames/s, ratio {ours / peer:.1f}x")
 

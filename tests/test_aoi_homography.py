@@ -76,6 +76,18 @@ def test_plausibility_rules(h, why):
     assert plausible(h, (400, 300), 1280, 0.02, 8.0) == why
 
 
+def test_plausibility_judges_only_the_region_that_matters():
+    # a keyframe (1280x720, f = 500) seen after the head turned 50 degrees: the keyframe's
+    # far edge is behind the camera, the region of interest around its centre is not
+    p = np.array([[500.0, 0, 640], [0, 500.0, 360], [0, 0, 1]])
+    a = np.radians(50)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    frame_from_key = p @ rot @ np.linalg.inv(p)
+    assert plausible(frame_from_key, (1280, 720), 1280, 0.02, 8.0) == "reference straddles the horizon"
+    roi = np.array([[440.0, 260], [840, 260], [840, 460], [440, 460]])
+    assert plausible(frame_from_key, (1280, 720), 1280, 0.02, 8.0, corners=roi) == ""
+
+
 def test_gaze_is_blended_from_the_frames_around_it():
     # frame k translates by (10 k, 0): a sample 30 % of the way from frame 2 to 3
     hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(5)])

@@ -193,6 +193,7 @@ def _hand_result_with_tables() -> MappingResult:
     r.per_reference["r"] = pd.DataFrame({"timestamp": r.gaze["timestamp"], "frame": r.gaze["frame"],
                                          "visible": 1, "x": 1.0, "y": 1.0})
     r.run["references"] = ["r"]
+    r.scene_gaze = pd.DataFrame({"timestamp": r.gaze["timestamp"], "x": 5.0, "y": 5.0, "confidence": 1.0})
     return r
 
 

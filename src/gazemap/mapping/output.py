@@ -84,12 +84,9 @@ def read_result(out: str | Path) -> MappingResult:
         raise MissingFileError("mapping output folder not found", out)
     run = _json(out / "run.json")
     gaze = _gaze_table(out / "gaze.csv")
-    scene = None
-    if (out / "scene_gaze.csv").is_file():
-        scene = read_table(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
-        if len(scene) != len(gaze):
-            raise FormatError(f"has {len(scene)} rows but gaze.csv has {len(gaze)}",
-                              out / "scene_gaze.csv")
+    scene = read_table(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
+    if len(scene) != len(gaze):
+        raise FormatError(f"has {len(scene)} rows but gaze.csv has {len(gaze)}", out / "scene_gaze.csv")
     refs, per_ref, homs = [], {}, {}
     for name in run.get("references", []):
         folder = out / name

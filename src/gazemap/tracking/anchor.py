@@ -49,8 +49,9 @@ class PreparedReference:
     reference: Reference
     index: ReferenceIndex
     orb: OrbIndex
-    outline: Array  # (K, 2) points along the reference border, reference px
+    outline: Array  # (K, 2) points along the region's border, reference px
     pyramid: list[NDArray[np.uint8]]  # grey reference at halving resolutions
+    region: Array  # (4, 2) corners TL TR BR BL of the part that matters: the mask's box
 
 
 def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReference:
@@ -64,17 +65,29 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
         mask = cv2.resize(ref.mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
     orb_pts, orb_desc = detect_orb(small, config.orb_reference_features, mask)
     orb = OrbIndex((orb_pts + 0.5) / scale - 0.5, orb_desc)
-    w, h = ref.size
+    region = _region_corners(ref)
+    (x0, y0), (x1, _), (_, y1) = region[0], region[1], region[2]
     t = np.linspace(0, 1, 9)[:-1]
-    top = np.column_stack([-0.5 + t * w, np.full(8, -0.5)])
-    right = np.column_stack([np.full(8, w - 0.5), -0.5 + t * h])
-    bottom = np.column_stack([w - 0.5 - t * w, np.full(8, h - 0.5)])
-    left = np.column_stack([np.full(8, -0.5), h - 0.5 - t * h])
+    top = np.column_stack([x0 + t * (x1 - x0), np.full(8, y0)])
+    right = np.column_stack([np.full(8, x1), y0 + t * (y1 - y0)])
+    bottom = np.column_stack([x1 - t * (x1 - x0), np.full(8, y1)])
+    left = np.column_stack([np.full(8, x0), y1 - t * (y1 - y0)])
     pyramid = [gray]
     while min(pyramid[-1].shape) >= 32 and len(pyramid) < 6:
         pyramid.append(cv2.pyrDown(pyramid[-1]))
     return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]),
-                             pyramid)
+                             pyramid, region)
+
+
+def _region_corners(ref: Reference) -> Array:
+    """Corners of the box around the reference's mask (the whole image without one): a
+    keyframe's region of interest is what must be in view, not the whole keyframe."""
+    w, h = ref.size
+    x0, y0, x1, y1 = -0.5, -0.5, w - 0.5, h - 0.5
+    if ref.mask is not None and ref.mask.any():
+        ys, xs = np.nonzero(ref.mask)
+        x0, y0, x1, y1 = xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
 
 
 def _extrapolate(later: list[Array]) -> Array | None:
@@ -344,7 +357,7 @@ class AnchorTracker:
             return est
         cfg = self.cfg
         moved = self.gate.total - s.motion_at_window >= cfg.window_motion * self.camera.width
-        changed = self.gate.changed(s.view_at_window, cfg.search_change)
+        changed = self.gate.changed(s.view_at_window, cfg.window_change)
         if not (moved or changed or s.since_window >= cfg.window_max_interval):
             return est
         window = search.window()
@@ -606,7 +619,8 @@ class AnchorTracker:
         except np.linalg.LinAlgError:
             return Estimate(None, est.inliers, est.matches, "singular")
         why = plausible(frame_from_ref, ref.reference.size, self.camera.width * self.p[0, 0]
-                        / self.camera.camera_matrix[0, 0], self.cfg.min_scale, self.cfg.max_anisotropy)
+                        / self.camera.camera_matrix[0, 0], self.cfg.min_scale, self.cfg.max_anisotropy,
+                        ref.region)
         return Estimate(None, est.inliers, est.matches, why) if why else est
 
     def _outline_raw(self, ref: PreparedReference, h: Array) -> Array:

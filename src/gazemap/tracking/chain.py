@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from .._io import atomic_file
 from ..camera import CameraModel
 from ..errors import CancelledError
+from .homography import apply
 
 __all__ = ["ChainConfig", "central_rectangle", "enhance", "valid_transform", "ChainTracker",
            "PairCache", "feature_name", "rect_corners"]
@@ -211,12 +212,6 @@ class _Detector:
 
 
 # ------------------------------------------------------------------- 3.4 error detection
-def _transform(h: Array, pts: Array) -> Array:
-    hom = np.column_stack([pts, np.ones(len(pts))]) @ h.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return hom[:, :2] / hom[:, 2:3]
-
-
 def _scales(rect: tuple[int, int, int, int]) -> tuple[float, float]:
     return rect[2] / THESIS_RECT[0], rect[3] / THESIS_RECT[1]
 
@@ -226,7 +221,7 @@ def valid_transform(h: Array, prev: Array, rect: tuple[int, int, int, int], move
     """Figure 3.6: is the candidate ``h`` (prev_from_cur) acceptable after ``prev``?"""
     sx, sy = _scales(rect)
     corners = rect_corners(rect)
-    t = _transform(h, corners)
+    t = apply(h, corners)
     if not np.isfinite(t).all():
         return False
     (ax, ay), (bx, by), (cx, cy), (dx, dy) = t
@@ -240,7 +235,7 @@ def valid_transform(h: Array, prev: Array, rect: tuple[int, int, int, int], move
         return False
     if min(bx, cx) < max(ax, dx) or min(cy, dy) < max(ay, by):
         return False
-    moved = float(np.abs(t - _transform(prev, corners)).sum())
+    moved = float(np.abs(t - apply(prev, corners)).sum())
     return moved <= movement_px * (sx + sy) / 2
 
 
@@ -325,7 +320,7 @@ class ChainTracker:
         out = np.tile(np.eye(3), (n, 1, 1))
         status = np.zeros(n, np.int8)
         inliers = np.zeros(n, np.int32)
-        window = _Window(frames, self, stop)
+        window = _Window(frames, self)
         prev, fallbacks = np.eye(3), 0
         status[0] = TRACKED
         for k in range(first + 1, stop):
@@ -343,12 +338,12 @@ class ChainTracker:
                 progress(k - first + 1, n)
         return ChainResult(out, status, inliers)
 
-    def _candidates(self, k: int, first: int, stop: int) -> Iterator[tuple[int, int]]:
-        """Nearby frames n (k+1, k-2, k+2, k-3, ...) within the section, as (n, order)."""
+    def _candidates(self, k: int, first: int, stop: int) -> Iterator[int]:
+        """Nearby frames n (k+1, k-2, k+2, k-3, ...) within the section."""
         for step in range(1, self.cfg.nearby + 1):
             for n in (k + step, k - 1 - step):
                 if first <= n < stop:
-                    yield n, step
+                    yield n
 
     def _step(self, k: int, first: int, stop: int, prev: Array, fallbacks: int,
               window: _Window) -> tuple[Array | None, int, int]:
@@ -362,7 +357,7 @@ class ChainTracker:
                 if valid_transform(h, prev, self.rect, thr, self.cfg):
                     return h, how, inl
             if rnd == 0:
-                for n, _ in self._candidates(k, first, stop):
+                for n in self._candidates(k, first, stop):
                     a, na = window.pair(k - 1, n)
                     b, nb = window.pair(n, k)
                     if a is None or b is None:
@@ -378,8 +373,8 @@ class _Window:
     """Frames around the current one, read ahead on demand; features computed only for
     the frames a pair not in the cache needs."""
 
-    def __init__(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], tracker: ChainTracker, stop: int):
-        self.frames, self.tracker, self.stop = frames, tracker, stop
+    def __init__(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], tracker: ChainTracker):
+        self.frames, self.tracker = frames, tracker
         self.images: dict[int, NDArray[np.uint8]] = {}
         self.feats: dict[int, _Features] = {}
 

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Estimate", "estimate", "apply", "plausible", "project_corners"]
+__all__ = ["Estimate", "estimate", "apply", "plausible"]
 
 Array = NDArray[np.float64]
 
@@ -62,22 +62,20 @@ def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
     return Estimate(h / h[2, 2], k, n), inl
 
 
-def project_corners(frame_from_ref: Array, size: tuple[int, int]) -> Array:
-    w, h = size
-    c = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
-    return apply(frame_from_ref, c)
-
-
 def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: float,
-              min_scale: float, max_anisotropy: float) -> str:
+              min_scale: float, max_anisotropy: float, corners: Array | None = None) -> str:
     """Why the reference's projected outline cannot be a view of a plane ('' if it can):
-    not convex or mirrored, the plane behind the camera, too small, or too oblique."""
+    not convex or mirrored, the plane behind the camera, too small, or too oblique.
+
+    ``corners`` (4, 2; TL TR BR BL, reference px) replace the image's corners where only
+    part of the reference is meant (a keyframe's region of interest)."""
     w, h = ref_size
-    grid = np.array([[x, y] for y in (-0.5, h - 0.5) for x in (-0.5, w - 0.5)])
-    hom = np.column_stack([grid, np.ones(4)]) @ frame_from_ref.T
+    box = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]) \
+        if corners is None else np.asarray(corners, np.float64).reshape(4, 2)
+    hom = np.column_stack([box, np.ones(4)]) @ frame_from_ref.T
     if np.any(hom[:, 2] <= 0) != np.all(hom[:, 2] <= 0):
         return "reference straddles the horizon"
-    c = project_corners(frame_from_ref, ref_size)
+    c = apply(frame_from_ref, box)
     if not np.all(np.isfinite(c)):
         return "corners at infinity"
     edges = np.roll(c, -1, axis=0) - c
