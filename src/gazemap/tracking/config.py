@@ -35,10 +35,11 @@ class TrackerConfig:
     """Side of the window around the gaze searched with SIFT, as share of the width (share)."""
     window_motion: float = 0.08
     """View motion that calls for a new SIFT search around the gaze (share of the width)."""
-    window_change: float = 8.0
+    window_change: float = 4.0
     """Mean grey-level change of the (quarter-size) view since the last SIFT search around
-    the gaze that calls for a new one (grey levels); the whole-frame ORB search follows
-    smaller changes (``search_change``), this costlier one larger ones."""
+    the gaze that calls for a new one (grey levels).  Raising it (and ``search_change``)
+    trades finding references again for speed: 6 and 8 gave 91 instead of 67 frames/s
+    with one reference but lost the walk scene 5 % of its located samples."""
     window_max_interval: int = 30
     """Most frames between SIFT searches around the gaze (frames)."""
     # --- homography estimation and validation -----------------------------------
@@ -63,7 +64,7 @@ class TrackerConfig:
     search_motion: float = 0.03
     """View motion since the last failed search that calls for a new one, as share of
     the frame width (share); a still view that showed nothing shows nothing new."""
-    search_change: float = 6.0
+    search_change: float = 4.0
     """Mean grey-level change of the (quarter-size) view since the last failed search
     that calls for a new one: someone walked away, a flash ended (grey levels)."""
     track_points: int = 160
