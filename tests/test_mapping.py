@@ -169,3 +169,17 @@ def test_people_in_front_are_reported_as_occluded(render):
     assert (status[located] == "occluded").mean() >= 0.65
     on_painting = conf & (truth["aoi"] != "")
     assert (res.gaze["status"][on_painting] == "occluded").mean() <= 0.1
+
+
+def test_results_do_not_depend_on_what_ran_before(small):
+    import cv2
+
+    rec = open_recording(small)
+    refs = _refs(small)
+    first = map_recording(rec, refs, frames=(0, 45))
+    cv2.setRNGSeed(12345)  # another job's random state, left behind
+    m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 48})
+    m.add([np.random.default_rng(0).random((300, 128), np.float32)])
+    m.train()
+    again = map_recording(rec, refs, frames=(0, 45))
+    pd.testing.assert_frame_equal(first.gaze, again.gaze)

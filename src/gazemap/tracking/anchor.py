@@ -55,7 +55,9 @@ class PreparedReference:
 
 
 def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReference:
-    """Features of a reference, computed once (reduced when it is very large)."""
+    """Features of a reference, computed once (reduced when it is very large).  OpenCV's
+    random state is seeded first so that the randomized index is the same in every run."""
+    cv2.setRNGSeed(0)
     gray = ref.gray
     scale = min(1.0, config.reference_max_side / max(gray.shape))
     feats = detect(gray, config.reference_features, ref.mask, scale, config.sift_contrast)
