@@ -16,8 +16,9 @@ from .errors import FormatError, MissingFileError
 
 
 def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFrame:
-    """Read a delimited text table and check that ``required`` columns exist, are
-    numeric and hold no NaN.  Errors name the file, the column and the row."""
+    """Read a delimited text table and check that ``required`` columns exist and are
+    numeric (empty cells become NaN; callers check finiteness where it matters).  Errors
+    name the file, the column and the row."""
     if not path.is_file():
         raise MissingFileError("file not found", path)
     try:
@@ -25,13 +26,15 @@ def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFr
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise FormatError(f"cannot parse table ({exc.__class__.__name__})", path) from None
     df.columns = [str(c).strip() for c in df.columns]
+    # a delimiter closing every line (EyeRecToo's TSVs) leaves an unnamed empty column
+    df = df.loc[:, [c for c in df.columns if not c.startswith("Unnamed:")]]
     missing = [c for c in required if c not in df.columns]
     if missing:
         found = ", ".join(df.columns[:12]) or "none"
         raise FormatError(f"missing column(s) {', '.join(missing)} (found: {found})", path)
     for col in required:
         values = pd.to_numeric(df[col], errors="coerce")
-        bad = values.isna() & df[col].notna()
+        bad = values.isna() & df[col].notna() & (df[col].astype(str).str.strip() != "")
         if bad.any():
             row = int(np.argmax(bad.to_numpy()))
             raise FormatError(f"column {col!r} is not numeric in data row {row + 1}", path)

@@ -14,10 +14,9 @@ import numpy as np
 from .. import __version__
 from ..errors import ConfigError
 from ..recording import Recording
-from ..references import Reference
 from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, feature_name
 from ..video import VideoReader
-from .aoi import AOI, whole_image_aoi
+from .aoi import whole_image_aoi
 from .cache import digest, fingerprint_file
 from .engine import MapConfig, MappingResult, _assemble, finish, keyframe_setup
 
@@ -87,7 +86,8 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     und = recording.camera.undistorted_from_raw(recording.gaze.xy, p)
     t = time.perf_counter()
     occl = np.full(len(recording.gaze), np.nan)
-    result = _assemble(recording, [ref], aois or [_whole(ref)], config, (f0, f1), und, {ref.name: hs},
+    rois = aois or [whole_image_aoi(ref.name, *ref.size)]
+    result = _assemble(recording, [ref], rois, config, (f0, f1), und, {ref.name: hs},
                        {ref.name: res.status}, {ref.name: res.inliers}, {ref.name: occl})
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
@@ -104,10 +104,6 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     })
     finish(result, recording)
     return result
-
-
-def _whole(ref: Reference) -> AOI:
-    return whole_image_aoi(ref.name, *ref.size)
 
 
 def precompute(recording: Recording, cache_dir: Path, config: MapConfig = MapConfig(),

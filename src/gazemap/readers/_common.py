@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from .._io import check_order
 from ..camera import CameraModel
@@ -18,7 +17,7 @@ from ..recording import Gaze, Recording
 from ..video import probe
 
 __all__ = ["assemble", "pixels_from_normalized", "read_json", "read_json_lines", "require",
-           "camera_from_opencv", "read_delimited"]
+           "camera_from_opencv"]
 
 
 def require(path: Path, what: str = "file") -> Path:
@@ -62,30 +61,6 @@ def read_json_lines(path: Path) -> list[dict[str, Any]]:
         raise FormatError(f"cannot read ({exc.__class__.__name__}: truncated or not gzip?)",
                           path) from None
     return out
-
-
-def read_delimited(path: Path, required: list[str], sep: str = ",") -> pd.DataFrame:
-    """A delimited table whose ``required`` columns are numeric (NaN allowed); a trailing
-    delimiter on every line (EyeRecToo) is tolerated."""
-    require(path)
-    try:
-        df = pd.read_csv(path, sep=sep, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise FormatError(f"cannot parse table ({exc.__class__.__name__})", path) from None
-    df.columns = [str(c).strip() for c in df.columns]
-    df = df.loc[:, [c for c in df.columns if not c.startswith("Unnamed:")]]
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        raise FormatError(f"missing column(s) {', '.join(missing)} (found: "
-                          f"{', '.join(df.columns[:8]) or 'none'})", path)
-    for col in required:
-        values = pd.to_numeric(df[col], errors="coerce")
-        bad = values.isna() & df[col].notna() & (df[col].astype(str).str.strip() != "")
-        if bad.any():
-            raise FormatError(f"column {col!r} is not numeric in data row "
-                              f"{int(np.argmax(bad.to_numpy())) + 1}", path)
-        df[col] = values
-    return df
 
 
 def camera_from_opencv(k: Any, d: Any, size: tuple[int, int], fisheye: bool, path: Path) -> CameraModel:

@@ -24,12 +24,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .._io import read_table
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
 from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, read_delimited, require
+from ._common import assemble, camera_from_opencv, require
 from .native import find_video
 
 __all__ = ["read_eyerectoo", "read_field_calibration"]
@@ -79,9 +80,9 @@ def read_eyerectoo(folder: Path) -> Recording:
     video = find_video(folder, "Field")
     info = probe(video)
     fd_path = folder / "FieldData.tsv"
-    frames = read_delimited(fd_path, ["timestamp"], sep="\t")["timestamp"].to_numpy(np.float64) / 1000.0
+    frames = read_table(fd_path, ["timestamp"], sep="\t")["timestamp"].to_numpy(np.float64) / 1000.0
     j_path = folder / "JournalData.tsv"
-    j = read_delimited(j_path, ["sync.timestamp", "field.gaze.x", "field.gaze.y", "field.gaze.valid"],
+    j = read_table(j_path, ["sync.timestamp", "field.gaze.x", "field.gaze.y", "field.gaze.valid"],
                        sep="\t")
     t = j["sync.timestamp"].to_numpy(np.float64) / 1000.0
     xy = j[["field.gaze.x", "field.gaze.y"]].to_numpy(np.float64)

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .._io import read_table
 from ..camera import load_camera
 from ..errors import ConfigError, FormatError
 from ..recording import Recording
 from ..video import probe
-from ._common import assemble, pixels_from_normalized, read_delimited, require
+from ._common import assemble, pixels_from_normalized, require
 
 __all__ = ["read_generic", "parse_columns", "TIME_UNITS"]
 
@@ -50,7 +51,7 @@ def read_generic(gaze: Path, video: Path, camera: Path | None = None,
     require(Path(video), "video")
     info = probe(video)
     need = [cols["time"], cols["x"], cols["y"]] + ([cols["confidence"]] if "confidence" in cols else [])
-    df = read_delimited(Path(gaze), need, sep=sep)
+    df = read_table(Path(gaze), need, sep=sep)
     t = df[cols["time"]].to_numpy(np.float64) * TIME_UNITS[time_unit] + offset
     x, y = df[cols["x"]].to_numpy(np.float64), df[cols["y"]].to_numpy(np.float64)
     if coords == "normalized":

@@ -28,11 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from .._io import read_table
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
+from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, read_delimited, read_json, require
+from ._common import assemble, camera_from_opencv, read_json, require
 
 __all__ = ["read_cloud", "read_neon_native", "read_neon_calibration"]
 
@@ -57,15 +59,13 @@ def _cloud_video(folder: Path) -> Path:
 
 
 def read_cloud(folder: Path) -> Recording:
-    from ..video import probe
-
     folder = Path(folder)
     video = _cloud_video(folder)
     info = probe(video)
     wt_path = folder / "world_timestamps.csv"
-    wt = read_delimited(wt_path, ["timestamp [ns]"])["timestamp [ns]"].to_numpy(np.int64)
+    wt = read_table(wt_path, ["timestamp [ns]"])["timestamp [ns]"].to_numpy(np.int64)
     g_path = folder / "gaze.csv"
-    g = read_delimited(g_path, ["timestamp [ns]", "gaze x [px]", "gaze y [px]"])
+    g = read_table(g_path, ["timestamp [ns]", "gaze x [px]", "gaze y [px]"])
     if g["timestamp [ns]"].isna().any():
         raise FormatError(f"timestamp missing in data row {int(np.argmax(g['timestamp [ns]'].isna())) + 1}",
                           g_path)
@@ -152,8 +152,6 @@ def _worn(paths: list[Path], n: int) -> np.ndarray:
 
 
 def read_neon_native(folder: Path) -> Recording:
-    from ..video import probe
-
     folder = Path(folder)
     parts = _parts(folder)
     if not parts:

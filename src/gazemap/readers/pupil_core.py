@@ -23,11 +23,13 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from .._io import read_table
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
+from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, pixels_from_normalized, read_delimited, read_json
+from ._common import assemble, camera_from_opencv, pixels_from_normalized, read_json
 from .native import find_video
 
 __all__ = ["read_pupil_core"]
@@ -40,7 +42,7 @@ def _frame_times(folder: Path) -> tuple[np.ndarray, Path]:
             return np.asarray(np.load(npy), np.float64).ravel(), npy
         except (OSError, ValueError):
             raise FormatError("not a readable .npy array (truncated?)", npy) from None
-    df = read_delimited(csv, ["# timestamps [seconds]"])
+    df = read_table(csv, ["# timestamps [seconds]"])
     return df["# timestamps [seconds]"].to_numpy(np.float64), csv
 
 
@@ -67,7 +69,7 @@ def _pldata_gaze(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _csv_gaze(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    df = read_delimited(path, ["gaze_timestamp", "confidence", "norm_pos_x", "norm_pos_y"])
+    df = read_table(path, ["gaze_timestamp", "confidence", "norm_pos_x", "norm_pos_y"])
     return (df["gaze_timestamp"].to_numpy(np.float64),
             df[["norm_pos_x", "norm_pos_y"]].to_numpy(np.float64), df["confidence"].to_numpy(np.float64))
 
@@ -104,8 +106,6 @@ def read_pupil_core(folder: Path) -> Recording:
     folder = Path(folder)
     video = find_video(folder, "world")
     frame_times, _ = _frame_times(folder)
-    from ..video import probe
-
     info = probe(video)
     size = (info.width, info.height)
     csv, pldata = folder / "gaze_positions.csv", folder / "gaze.pldata"

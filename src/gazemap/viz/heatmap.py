@@ -54,7 +54,7 @@ def _durations(t: Array) -> Array:
     """Each sample's share of time: the step to the next sample (the median step last),
     capped at three median steps so that gaps add nothing."""
     if len(t) < 2:
-        return np.ones(len(t)) * 0.0
+        return np.zeros(len(t))
     d = np.diff(t)
     step = float(np.median(d[d > 0])) if np.any(d > 0) else 0.0
     return np.minimum(np.append(d, step), 3 * step)
