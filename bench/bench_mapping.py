@@ -36,7 +36,8 @@ from gazemap.references import load_reference  # noqa: E402
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
 from gazemap.synth.score import score_keyframe, score_mapping  # noqa: E402
 
-KEYS = ("f1", "located", "median_err_pct", "p95_err_pct", "false_visible", "drift_ratio")
+KEYS = ("f1", "located", "median_err_pct", "p95_err_pct", "false_visible", "drift_ratio",
+        "drift_per_reference")
 
 
 def _machine() -> str:
@@ -108,8 +109,8 @@ def keyframe_accuracy(scenes: list[str], out: Path, seed: int, chain: bool) -> l
 
 def _table(rows: list[dict], what: str) -> None:
     print(f"| scene | method | {what} | F1 | located | median err % | p95 err % | false visible | "
-          "drift (last/first fifth) | frames/s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "drift (last/first fifth) | drift per painting | frames/s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['scene']} | {r['method']} | {r['refs']} | " + " | ".join(_fmt(r.get(k)) for k in KEYS)
               + f" | {r['fps']:.1f} |")

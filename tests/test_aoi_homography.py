@@ -100,3 +100,26 @@ def test_gaze_is_blended_from_the_frames_around_it():
     np.testing.assert_allclose(out[0], [123.0, 50.0])
     np.testing.assert_allclose(out[1], [100.0, 50.0])
     assert np.isnan(out[2]).all()  # nearer frame 4 is not located
+
+
+def test_gaze_follows_the_cubic_through_four_frames():
+    # frame k at uneven times t_k is shifted by x(t_k) = 5 + 40 t - 30 t^2 + 80 t^3: a cubic,
+    # so the four frames around a sample give its exact shift; a missing outer frame
+    # falls back to the straight line between the two around it
+    times = np.array([0.0, 0.034, 0.066, 0.101, 0.133, 0.166])
+
+    def shift(t):
+        return 5 + 40 * t - 30 * t**2 + 80 * t**3
+
+    hs = np.stack([np.array([[1, 0, shift(t)], [0, 1, 0], [0, 0, 1]]) for t in times])
+    und = np.array([[100.0, 50.0]] * 3)
+    i0, i1 = np.array([2, 2, 4]), np.array([3, 3, 5])
+    w = np.array([0.3, 0.8, 0.5])
+    t = (1 - w) * times[i0] + w * times[i1]
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    np.testing.assert_allclose(out[:2, 0], 100 + shift(t[:2]), atol=1e-9)
+    linear = 100 + (1 - w[2]) * shift(times[4]) + w[2] * shift(times[5])
+    np.testing.assert_allclose(out[2], [linear, 50.0])  # no frame after 5: the straight line
+    hs[1] = np.nan  # frame 1 not located: samples between 2 and 3 are blended linearly
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    np.testing.assert_allclose(out[0, 0], 100 + 0.7 * shift(times[2]) + 0.3 * shift(times[3]))

@@ -12,6 +12,7 @@ from gazemap.errors import ConfigError
 from gazemap.synth import SynthOptions, scene_names, synthesize
 from gazemap.synth.motion import Trajectory
 from gazemap.synth.scenes import build_scene
+from gazemap.synth.score import score_mapping
 from gazemap.video import VideoReader
 
 
@@ -170,3 +171,29 @@ def test_eye_limit_and_fixations_over_whole_plans(scene, seed):
     pos, rot = traj.pose(t)
     eye = np.einsum("nji,nj->ni", rot, traj.gaze_world(t))
     assert np.degrees(np.arccos(np.clip(eye[:, 2], -1, 1))).max() <= 35.0
+
+
+def test_scores_drift_overall_and_per_reference(tmp_path):
+    # painting "a" is looked at first, "b" last; each keeps its own error (2 and 6 px on
+    # 100 px wide references) except that b's last 40 samples are 12 px off
+    n = 100
+    t = np.arange(2 * n) / 100.0
+    aoi = np.array(["a"] * n + ["b"] * n)
+    (tmp_path / "truth").mkdir()
+    pd.DataFrame({"timestamp": t, "aoi": aoi, "ref_x": 50.0, "ref_y": 40.0}).to_csv(
+        tmp_path / "truth" / "gaze.csv", index=False)
+    pd.DataFrame({"frame": [0, 0], "reference": ["a", "b"], "in_view_fraction": [1.0, 1.0]}).to_csv(
+        tmp_path / "truth" / "frames.csv", index=False)
+    gaze = pd.DataFrame({"timestamp": t, "aoi": aoi, "confidence": 1.0})
+    off_b = np.r_[np.full(n - 40, 6.0), np.full(40, 12.0)]
+    per_ref = {}
+    for name, dx in (("a", np.full(n, 2.0)), ("b", off_b)):
+        on = aoi == name
+        x = np.full(2 * n, np.nan)
+        x[on] = 50.0 + dx
+        per_ref[name] = pd.DataFrame({"timestamp": t, "frame": 0, "visible": on.astype(int),
+                                      "x": x, "y": np.where(on, 40.0, np.nan)})
+    s = score_mapping(tmp_path, gaze, per_ref, {"a": 100, "b": 100})
+    assert s["f1"] == 1.0 and s["located"] == 1.0
+    assert s["drift_ratio"] == pytest.approx(12.0 / 2.0)  # first fifth all a, last fifth b's 12 px
+    assert s["drift_per_reference"] == pytest.approx(np.median([1.0, 2.0]))  # a: 1, b: 12 / 6

@@ -177,7 +177,7 @@ class _Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        key = digest("anchor-v3", fingerprint_file(rec.video_path), rec.frame_times,
+        key = digest("anchor-v4", fingerprint_file(rec.video_path), rec.frame_times,
                      g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict(),
                      [(r.reference.name, r.reference.image, r.reference.mask) for r in prepared])
         self.cache = ChunkCache(cache_dir, key)
@@ -302,12 +302,20 @@ def _apply_each(hs: Array, pts: Array) -> Array:
 
 
 def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
-                       w: Array, und: Array, in_section: NDArray[np.bool_]) -> Array:
+                       w: Array, und: Array, in_section: NDArray[np.bool_],
+                       frame_times: Array | None = None) -> Array:
     """Reference positions (N, 2) of samples, blended from the frames around them; NaN
-    where the reference is not located at the sample's time."""
+    where the reference is not located at the sample's time.
+
+    With ``frame_times`` (of the whole recording), a sample whose two frames and their
+    outer neighbours are all located is placed on the cubic through the four positions
+    at their times: the head accelerates within a frame interval (a walk's bob, ~4 Hz),
+    which the straight line between two frames misses by a few tenths of a pixel.
+    Elsewhere the two frames are blended linearly, or the nearer one is taken."""
     n = len(und)
     out = np.full((n, 2), np.nan)
-    k0, k1 = np.clip(i0 - f0, 0, len(h_frames) - 1), np.clip(i1 - f0, 0, len(h_frames) - 1)
+    last = len(h_frames) - 1
+    k0, k1 = np.clip(i0 - f0, 0, last), np.clip(i1 - f0, 0, last)
     p0 = _apply_each(h_frames[k0], und)
     p1 = _apply_each(h_frames[k1], und)
     ok0, ok1 = np.isfinite(p0).all(axis=1), np.isfinite(p1).all(axis=1)
@@ -316,8 +324,31 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     only0 = ok0 & ~ok1 & (w < 0.5)
     only1 = ok1 & ~ok0 & (w >= 0.5)
     out[only0], out[only1] = p0[only0], p1[only1]
+    if frame_times is not None:
+        cubic = both & (k1 == k0 + 1) & (k0 >= 1) & (k1 < last)
+        idx = np.nonzero(cubic)[0]
+        pa = _apply_each(h_frames[k0[idx] - 1], und[idx])
+        pd_ = _apply_each(h_frames[k1[idx] + 1], und[idx])
+        fin = np.isfinite(pa).all(axis=1) & np.isfinite(pd_).all(axis=1)
+        idx, pa, pd_ = idx[fin], pa[fin], pd_[fin]
+        nodes = np.stack([pa, p0[idx], p1[idx], pd_], axis=1)  # (M, 4, 2)
+        first = k0[idx] - 1 + f0
+        times = frame_times[first[:, None] + np.arange(4)]
+        t = (1 - w[idx]) * times[:, 1] + w[idx] * times[:, 2]
+        out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t), nodes)
     out[~in_section] = np.nan
     return out
+
+
+def _lagrange_weights(nodes: Array, t: Array) -> Array:
+    """Weights (M, K) of the polynomial through K values at ``nodes`` (M, K), at ``t`` (M,)."""
+    k = nodes.shape[1]
+    weights = np.ones_like(nodes)
+    for a in range(k):
+        for b in range(k):
+            if a != b:
+                weights[:, a] *= (t - nodes[:, b]) / (nodes[:, a] - nodes[:, b])
+    return weights
 
 
 def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], config: MapConfig,
@@ -334,7 +365,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     near = np.where(w > 0.5, i1, i0)
     per_ref, pos, on = {}, {}, {}
     for r in references:
-        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section)
+        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times)
         pos[r.name] = xy
         on[r.name] = inside(xy, r.size)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,

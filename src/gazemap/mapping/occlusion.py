@@ -51,8 +51,8 @@ class ReferencePyramid:
     def sample(self, xy: Array, scale: float) -> NDArray[np.float32]:
         """Values at reference pixels ``xy`` (N, 2) seen at ``scale`` ref px per frame px."""
         level = int(np.clip(np.floor(np.log2(max(scale, 1.0))), 0, len(self.levels) - 1))
-        f = 2.0**level
-        pts = ((xy + 0.5) / f - 0.5).astype(np.float32)
+        f = 2.0**level  # pyrDown keeps every other pixel: level pixel i is pixel i * f
+        pts = (xy / f).astype(np.float32)
         return sample_points(self.levels[level], pts[:, 0], pts[:, 1], border=np.nan)
 
 

@@ -15,6 +15,10 @@ Measures (samples with confidence >= 0.6 only):
     in view.
 ``drift_ratio``
     Median error of the last fifth of the recording over that of the first fifth.
+``drift_per_reference``
+    The same ratio taken for each reference over its own located samples (at least 50),
+    then the median over references: drift without the change of which paintings are in
+    view (a walk sees its first paintings only in its first fifth).
 """
 
 from __future__ import annotations
@@ -74,11 +78,18 @@ def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd
     out["p95_err_pct"] = float(np.percentile(err, 95)) if err.size else float("nan")
     out["false_visible"] = fv_num / fv_den if fv_den else 0.0
     if err.size > 20:
-        order = np.argsort(tt)
-        k = max(1, len(order) // 5)
-        first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
-        out["drift_ratio"] = float(last / first) if first > 0 else float("nan")
+        out["drift_ratio"] = _fifths_ratio(err, tt)
+    ratios = [_fifths_ratio(e, ti) for e, ti in zip(errs, times, strict=True) if e.size >= 50]
+    out["drift_per_reference"] = float(np.nanmedian(ratios)) if ratios else float("nan")
     return out
+
+
+def _fifths_ratio(err: np.ndarray, t: np.ndarray) -> float:
+    """Median of the latest fifth of ``err`` (by ``t``) over that of the earliest fifth."""
+    order = np.argsort(t, kind="stable")
+    k = max(1, len(order) // 5)
+    first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
+    return float(last / first) if first > 0 else float("nan")
 
 
 def score_keyframe(rec_dir: Path, gaze: pd.DataFrame, aspect: dict[str, float]) -> dict[str, Any]:
@@ -108,10 +119,7 @@ def score_keyframe(rec_dir: Path, gaze: pd.DataFrame, aspect: dict[str, float]) 
     out["p95_err_pct"] = float(np.percentile(err, 95)) if err.size else float("nan")
     if err.size > 20:
         t = gaze["timestamp"].to_numpy()[hit][np.isfinite(np.hypot(du, dv))]
-        order = np.argsort(t)
-        k = max(1, len(order) // 5)
-        first, last = np.median(err[order[:k]]), np.median(err[order[-k:]])
-        out["drift_ratio"] = float(last / first) if first > 0 else float("nan")
+        out["drift_ratio"] = _fifths_ratio(err, t)
     return out
 
 

@@ -4,8 +4,9 @@ cannot accumulate along a chain.
 Per reference and frame:
 
 1. **Track.** Corners anchored on the reference (their reference coordinates fixed
-   when they were seeded) are followed with pyramidal Lucas–Kanade flow from the
-   previous frame (forward–backward checked); their undistorted positions against
+   when they were seeded) are followed with pyramidal Lucas–Kanade flow from the frame
+   they were seeded in (forward–backward checked; one flow step from the registration,
+   so errors do not add up from frame to frame); their undistorted positions against
    their fixed reference coordinates give ``ref_from_frame`` by MAGSAC.
 2. **Anchor.** Every ``anchor_interval`` frames, and whenever tracking weakens, the
    frame is registered afresh against the reference's own features (RootSIFT, FLANN,
@@ -149,7 +150,11 @@ class MotionGate:
         return float(cv2.absdiff(self.small, since).mean()) > level
 
     def update(self, gray: NDArray[np.uint8]) -> None:
-        small = cv2.resize(gray, self._size, interpolation=cv2.INTER_AREA)
+        small = gray
+        while small.shape[1] >= 2 * self._size[0] and small.shape[0] >= 2 * self._size[1]:
+            small = cv2.resize(small, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        if small.shape[::-1] != self._size:  # halving is OpenCV's fast path: ~7x cheaper
+            small = cv2.resize(small, self._size, interpolation=cv2.INTER_AREA)
         self.sharpness = float(cv2.Laplacian(small, cv2.CV_32F).var())
         self.small = small
         if self._prev is not None:
@@ -170,6 +175,8 @@ class _State:
     raw: NDArray[np.float32] = field(default_factory=lambda: np.zeros((0, 1, 2), np.float32))
     ref: Array = field(default_factory=lambda: np.zeros((0, 2)))
     velocity: NDArray[np.float32] = field(default_factory=lambda: np.zeros((0, 1, 2), np.float32))
+    origin: NDArray[np.float32] | None = None  # the points in the frame they were seeded in
+    origin_gray: NDArray[np.uint8] | None = None  # that frame
     since_anchor: int = 0
     since_search: int = 10**9
     motion_at_search: float = -1e18
@@ -343,10 +350,10 @@ class AnchorTracker:
 
     def _search_due(self, s: _State) -> bool:
         cfg = self.cfg
-        if s.since_search < cfg.search_interval:
+        sharper = self.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
+        if s.since_search < (1 if sharper else cfg.search_interval):
             return False
         moved = self.gate.total - s.motion_at_search >= cfg.search_motion * self.camera.width
-        sharper = self.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
         changed = self.gate.changed(s.view_at_search, cfg.search_change)
         return moved or sharper or changed or s.since_search >= cfg.search_max_interval
 
@@ -371,15 +378,22 @@ class AnchorTracker:
 
     def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
                ref: PreparedReference) -> int:
+        """Follow the points into ``gray``: from the frame they were seeded in where the
+        state keeps it (one flow step from the registration, so tracking errors do not add
+        up between anchor frames), else from ``prev``; guessed where they were plus their
+        last motion."""
         cfg = self.cfg
         win = (cfg.lk_window,) * 2
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+        src_img, src = prev, s.raw
+        if s.origin is not None and s.origin_gray is not None:
+            src_img, src = s.origin_gray, s.origin
         guess = (s.raw + s.velocity).astype(np.float32)
-        x0, y0, x1, y1 = self._crop(np.vstack([s.raw.reshape(-1, 2), guess.reshape(-1, 2)]),
+        x0, y0, x1, y1 = self._crop(np.vstack([src.reshape(-1, 2), guess.reshape(-1, 2)]),
                                     margin=2.0 * cfg.lk_window)
         off = np.array([x0, y0], np.float32)
-        a, b = prev[y0:y1, x0:x1], gray[y0:y1, x0:x1]
-        p0, g0 = s.raw - off, guess - off
+        a, b = src_img[y0:y1, x0:x1], gray[y0:y1, x0:x1]
+        p0, g0 = src - off, guess - off
         nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, g0, winSize=win, maxLevel=cfg.lk_levels,
                                                criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         back, ok2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, p0.copy(), winSize=win,
@@ -388,8 +402,7 @@ class AnchorTracker:
         nxt = nxt + off
         fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < cfg.fb_max_px)
-        s.velocity = (nxt - s.raw)[good]
-        s.raw, s.ref = nxt[good], s.ref[good]
+        self._keep(s, good, nxt)
         if len(s.raw) < cfg.min_tracked:
             return len(s.raw)
         und = self.camera.undistorted_from_raw(s.raw.reshape(-1, 2), self.p)
@@ -398,9 +411,22 @@ class AnchorTracker:
             est = self._validated(est, ref)
         if not est:
             return 0
-        s.raw, s.ref, s.velocity = s.raw[inl], s.ref[inl], s.velocity[inl]
+        self._keep(s, inl)
         s.h = est.h
         return est.inliers
+
+    @staticmethod
+    def _keep(s: _State, keep: NDArray[np.bool_] | NDArray[np.intp],
+              moved_to: NDArray[np.float32] | None = None) -> None:
+        """Keep the points selected by ``keep``, moved to ``moved_to`` where given."""
+        if moved_to is not None:
+            s.velocity = (moved_to - s.raw)[keep]
+            s.raw = moved_to[keep]
+        else:
+            s.raw, s.velocity = s.raw[keep], s.velocity[keep]
+        s.ref = s.ref[keep]
+        if s.origin is not None:
+            s.origin = s.origin[keep]
 
     def _crop(self, pts: NDArray[np.floating], margin: float) -> tuple[int, int, int, int]:
         """Bounding box of points plus ``margin`` (and the flow's reach), in the frame."""
@@ -448,6 +474,7 @@ class AnchorTracker:
             s.h, s.since_anchor = est.h, 0
             if not self._refine(ref, s, gray):
                 self._seed(ref, s, gray)
+            s.origin, s.origin_gray = s.raw.copy(), gray
         return est
 
     def _realign(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], later: list[Array],
@@ -510,11 +537,9 @@ class AnchorTracker:
         step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
         level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
                             len(ref.pyramid) - 1))
-        f = 2.0**level
-        src = ref.pyramid[level]
-        warped = cv2.remap(src, ((mx + 0.5) / f - 0.5).astype(np.float32),
-                           ((my + 0.5) / f - 0.5).astype(np.float32), cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        f = 2.0**level  # pyrDown keeps every other pixel: level pixel i is pixel i * f
+        warped = cv2.remap(ref.pyramid[level], (mx / f).astype(np.float32), (my / f).astype(np.float32),
+                           cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         w, h = ref.reference.size
         inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < h - 2)).astype(np.uint8) * 255
         inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
@@ -536,7 +561,7 @@ class AnchorTracker:
         pts = cv2.goodFeaturesToTrack(warped, self.cfg.track_points, 0.005, spacing, mask=inside,
                                       blockSize=5)
         if pts is None or len(pts) < self.cfg.min_inliers:
-            return False
+            return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
         win = (self.cfg.lk_window,) * 2
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
         nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(warped, crop, pts, None, winSize=win,
@@ -545,14 +570,27 @@ class AnchorTracker:
                                                 maxLevel=levels, criteria=crit)
         fb = np.linalg.norm((back - pts).reshape(-1, 2), axis=1)
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < 0.5)
-        if good.sum() < self.cfg.min_inliers:
-            return False
+        if good.sum() < self.cfg.min_inliers:  # corners slide along edges: align densely
+            return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
         p = pts.reshape(-1, 2)[good]
         ref_xy = np.column_stack([cv2.remap(mx, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
                                             cv2.INTER_LINEAR).ravel(),
                                   cv2.remap(my, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
                                             cv2.INTER_LINEAR).ravel()])
-        return self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
+        if self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy):
+            return True
+        return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
+
+    def _refine_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                      warped: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
+                      my: NDArray[np.float32], x0: int, y0: int) -> bool:
+        """Where the reference's corners do not pin it down (long straight edges along which
+        they slide), align it densely and track corners seeded from the result."""
+        crop = gray[y0:y0 + warped.shape[0], x0:x0 + warped.shape[1]]
+        if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
+            return False
+        self._seed(ref, s, gray)
+        return True
 
     def _adopt(self, ref: PreparedReference, s: _State, frame_raw: Array, ref_xy: Array) -> bool:
         """Take the homography of correspondences (raw frame pixels, reference pixels) when
@@ -570,6 +608,7 @@ class AnchorTracker:
         s.raw = frame_raw[keep].astype(np.float32).reshape(-1, 1, 2)
         s.ref = ref_xy[keep]
         s.velocity = np.zeros_like(s.raw)
+        s.origin = None
         return True
 
     def _refine_ecc(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
@@ -649,7 +688,7 @@ class AnchorTracker:
         raw = self._outline_raw(ref, s.h)
         ok = np.isfinite(raw).all(axis=1)
         s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
-        s.velocity = s.raw.copy()
+        s.velocity, s.origin = s.raw.copy(), None
         if ok.sum() < 3:
             return
         x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)

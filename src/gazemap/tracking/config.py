@@ -26,13 +26,17 @@ class TrackerConfig:
     sift_contrast: float = 0.02
     """SIFT contrast threshold; half of Lowe's 0.04 keeps dark, flat paintings (ratio)."""
     orb_features: int = 3000
-    """ORB keypoints per frame for the fast whole-frame search (count)."""
+    """ORB keypoints per frame for the fast whole-frame search (count); 2000 made the walk
+    a quarter faster but lost the held-aside fast clip 2.5 % of its located samples."""
     orb_reference_features: int = 3000
     """ORB keypoints per reference (count)."""
     orb_ratio: float = 0.8
     """Ratio test on ORB Hamming distances (ratio)."""
-    gaze_window: float = 0.35
-    """Side of the window around the gaze searched with SIFT, as share of the width (share)."""
+    gaze_window: float = 0.2
+    """Side of the window around the gaze searched with SIFT, as share of the width (share);
+    0.35 found no more in the synthetic scenes and cost a third of the one-reference speed
+    (the SIFT search around the gaze is the job's largest cost while a reference is out of
+    view)."""
     window_motion: float = 0.08
     """View motion that calls for a new SIFT search around the gaze (share of the width)."""
     window_change: float = 4.0
@@ -57,8 +61,12 @@ class TrackerConfig:
     # --- tracking between anchor frames -----------------------------------------
     anchor_interval: int = 10
     """Frames between re-registrations against the reference (the thesis's m-frames)."""
-    search_interval: int = 3
-    """Fewest frames between searches for a reference that is not located (frames)."""
+    search_interval: int = 5
+    """Fewest frames between searches for a reference that is not located, unless the frame
+    has sharpened since the last one (frames).  A reference found late is followed back
+    (``backfill_frames``); 5 instead of 3, with the search at once when motion blur has
+    passed, located as much on the synthetic scenes and the one-reference job ran ~40 %
+    faster."""
     search_max_interval: int = 15
     """Most frames between searches, even when the view has not changed (frames)."""
     search_motion: float = 0.03

@@ -1,0 +1,62 @@
+"""The default tracker's sub-pixel steps, on frames rendered with known homographies."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from gazemap.camera import CameraModel
+from gazemap.mapping.occlusion import ReferencePyramid
+from gazemap.references import Reference
+from gazemap.tracking.anchor import AnchorTracker, _State, prepare_reference
+from gazemap.tracking.config import TrackerConfig
+from gazemap.tracking.homography import apply
+
+SUPER = 4  # supersampling of the rendered frame
+
+
+def _texture(size: int, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    noise = rng.uniform(0, 255, (size, size)).astype(np.float32)
+    return np.clip(cv2.GaussianBlur(noise, (0, 0), 3.0) * 4 - 384, 0, 255).astype(np.uint8)
+
+
+def _render(ref: np.ndarray, frame_from_ref: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The reference seen through ``frame_from_ref``, area-sampled (no aliasing): drawn at
+    SUPER times the size (frame pixel x is super pixel SUPER x + (SUPER - 1) / 2)."""
+    c = (SUPER - 1) / 2
+    up = np.array([[SUPER, 0, c], [0, SUPER, c], [0, 0, 1.0]])
+    big = cv2.warpPerspective(ref, up @ frame_from_ref, (size[0] * SUPER, size[1] * SUPER),
+                              flags=cv2.INTER_LINEAR, borderValue=(90,))
+    return cv2.resize(big, size, interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("scale", [0.8, 0.4, 0.22])  # pyramid levels 0, 1 and 2
+def test_refinement_is_unbiased_at_every_pyramid_level(scale):
+    ref = _texture(512)
+    frame_from_ref = np.array([[scale, 0.02 * scale, 300.0], [-0.01 * scale, scale, 150.0],
+                               [2e-5, 1e-5, 1.0]])
+    camera = CameraModel.ideal(1280, 720)
+    p = camera.undistorted_camera_matrix(1.0)
+    gray = _render(ref, frame_from_ref, (1280, 720))
+    prepared = prepare_reference(Reference("tex", ref), TrackerConfig())
+    tracker = AnchorTracker(camera, p, [prepared])
+    truth = np.linalg.inv(frame_from_ref)
+    nudge = np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]])  # 1.5, 1 px off in the frame
+    state = _State(h=truth @ nudge)
+    assert tracker._refine(prepared, state, gray)
+    centre, off = np.array([[256.0, 256.0]]), np.array([[100.0, 100.0], [400.0, 400.0]])
+    err = [np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1) for q in (centre, off)]
+    # ref px; reading pyramid level L as if its pixels were area means shifts the whole
+    # reference by (2^L - 1) / 2 px: 0.5 at level 1, 1.5 at level 2
+    assert err[0].max() < 0.15
+    assert err[1].max() < 0.5
+
+
+def test_reference_pyramid_samples_where_asked():
+    ramp = np.tile(np.arange(256, dtype=np.float32), (64, 1)).astype(np.uint8)
+    pyramid = ReferencePyramid(ramp)
+    xy = np.array([[40.0, 30.0], [101.0, 20.0], [180.5, 33.0]])
+    for scale in (1.0, 2.0, 4.0, 8.0):
+        np.testing.assert_allclose(pyramid.sample(xy, scale), xy[:, 0], atol=0.05)
