@@ -3,16 +3,28 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from .errors import FormatError, MissingFileError
+
+
+def read_json(path: Path) -> Any:
+    """A JSON file's content; a missing or malformed file raises an error naming it."""
+    if not path.is_file():
+        raise MissingFileError("file not found", path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise FormatError("not valid JSON", path) from None
 
 
 def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFrame:

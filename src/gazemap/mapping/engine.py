@@ -327,11 +327,11 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     if frame_times is not None:
         cubic = both & (k1 == k0 + 1) & (k0 >= 1) & (k1 < last)
         idx = np.nonzero(cubic)[0]
-        pa = _apply_each(h_frames[k0[idx] - 1], und[idx])
-        pd_ = _apply_each(h_frames[k1[idx] + 1], und[idx])
-        fin = np.isfinite(pa).all(axis=1) & np.isfinite(pd_).all(axis=1)
-        idx, pa, pd_ = idx[fin], pa[fin], pd_[fin]
-        nodes = np.stack([pa, p0[idx], p1[idx], pd_], axis=1)  # (M, 4, 2)
+        before = _apply_each(h_frames[k0[idx] - 1], und[idx])
+        after = _apply_each(h_frames[k1[idx] + 1], und[idx])
+        fin = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
+        idx, before, after = idx[fin], before[fin], after[fin]
+        nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
         first = k0[idx] - 1 + f0
         times = frame_times[first[:, None] + np.arange(4)]
         t = (1 - w[idx]) * times[:, 1] + w[idx] * times[:, 2]

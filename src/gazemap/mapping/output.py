@@ -24,9 +24,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from .._io import atomic_dir, read_table
+from .._io import atomic_dir, read_json, read_table
 from ..errors import FormatError, MissingFileError
-from ..readers._common import read_json
 from ..references import Reference
 from .aoi import AOI
 from .engine import MappingResult

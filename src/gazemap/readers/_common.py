@@ -16,7 +16,7 @@ from ..errors import FormatError, MissingFileError
 from ..recording import Gaze, Recording
 from ..video import probe
 
-__all__ = ["assemble", "pixels_from_normalized", "read_json", "read_json_lines", "require",
+__all__ = ["assemble", "pixels_from_normalized", "read_json_lines", "require",
            "camera_from_opencv"]
 
 
@@ -32,14 +32,6 @@ def pixels_from_normalized(nx: np.ndarray, ny: np.ndarray, size: tuple[int, int]
     w, h = size
     y = 1.0 - ny if origin_bottom else ny
     return np.column_stack([nx * w - 0.5, y * h - 0.5])
-
-
-def read_json(path: Path) -> Any:
-    require(path)
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        raise FormatError("not valid JSON", path) from None
 
 
 def read_json_lines(path: Path) -> list[dict[str, Any]]:

@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from .._io import read_table
+from .._io import read_json, read_table
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
 from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, read_json, require
+from ._common import assemble, camera_from_opencv, require
 
 __all__ = ["read_cloud", "read_neon_native", "read_neon_calibration"]
 

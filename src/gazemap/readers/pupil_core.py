@@ -23,13 +23,13 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from .._io import read_table
+from .._io import read_json, read_table
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
 from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, pixels_from_normalized, read_json
+from ._common import assemble, camera_from_opencv, pixels_from_normalized
 from .native import find_video
 
 __all__ = ["read_pupil_core"]

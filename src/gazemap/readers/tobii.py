@@ -25,12 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from .._io import read_json
 from ..camera import CameraModel
 from ..errors import FormatError
 from ..recording import Recording
 from ..video import probe
 from . import register
-from ._common import assemble, camera_from_opencv, pixels_from_normalized, read_json, read_json_lines, require
+from ._common import assemble, camera_from_opencv, pixels_from_normalized, read_json_lines, require
 
 __all__ = ["read_g3", "read_g2"]
 

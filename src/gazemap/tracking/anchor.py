@@ -556,12 +556,26 @@ class AnchorTracker:
         warped = _match_levels(warped, crop, sel)
         if blur is not None:
             return self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0)
-        area = float(np.count_nonzero(sel))
+        if self._align_corners(ref, s, warped, crop, inside, mx, my, x0, y0, levels):
+            return True
+        # the corners do not pin the reference down (they slide along long straight edges):
+        # align it densely and track corners seeded from the result
+        if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
+            return False
+        self._seed(ref, s, gray)
+        return True
+
+    def _align_corners(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
+                       crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
+                       my: NDArray[np.float32], x0: int, y0: int, levels: int) -> bool:
+        """Lucas-Kanade from the warped reference's corners to the frame crop (forward-
+        backward checked); the correspondences are adopted when they give a valid homography."""
+        area = float(np.count_nonzero(inside))
         spacing = max(3.0, 0.5 * np.sqrt(area / self.cfg.track_points))
         pts = cv2.goodFeaturesToTrack(warped, self.cfg.track_points, 0.005, spacing, mask=inside,
                                       blockSize=5)
         if pts is None or len(pts) < self.cfg.min_inliers:
-            return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
+            return False
         win = (self.cfg.lk_window,) * 2
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
         nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(warped, crop, pts, None, winSize=win,
@@ -570,27 +584,14 @@ class AnchorTracker:
                                                 maxLevel=levels, criteria=crit)
         fb = np.linalg.norm((back - pts).reshape(-1, 2), axis=1)
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < 0.5)
-        if good.sum() < self.cfg.min_inliers:  # corners slide along edges: align densely
-            return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
+        if good.sum() < self.cfg.min_inliers:
+            return False
         p = pts.reshape(-1, 2)[good]
         ref_xy = np.column_stack([cv2.remap(mx, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
                                             cv2.INTER_LINEAR).ravel(),
                                   cv2.remap(my, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
                                             cv2.INTER_LINEAR).ravel()])
-        if self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy):
-            return True
-        return self._refine_dense(ref, s, gray, warped, inside, mx, my, x0, y0)
-
-    def _refine_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                      warped: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
-                      my: NDArray[np.float32], x0: int, y0: int) -> bool:
-        """Where the reference's corners do not pin it down (long straight edges along which
-        they slide), align it densely and track corners seeded from the result."""
-        crop = gray[y0:y0 + warped.shape[0], x0:x0 + warped.shape[1]]
-        if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
-            return False
-        self._seed(ref, s, gray)
-        return True
+        return self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
 
     def _adopt(self, ref: PreparedReference, s: _State, frame_raw: Array, ref_xy: Array) -> bool:
         """Take the homography of correspondences (raw frame pixels, reference pixels) when
@@ -614,8 +615,9 @@ class AnchorTracker:
     def _refine_ecc(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
                     crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
                     my: NDArray[np.float32], x0: int, y0: int) -> bool:
-        """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the smeared warped
-        reference to the smeared frame: corners and blobs are gone, intensities remain."""
+        """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the warped reference to the
+        frame crop, using every pixel's intensity: for smeared frames (corners and blobs are
+        gone, intensities remain) and where corners slide along edges."""
         warp = np.eye(3, dtype=np.float32)
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-5)
         try:

@@ -93,8 +93,9 @@ class TrackerConfig:
     """Shares of the motion between frames tried as the length of the motion blur when a
     smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
     blur_min_correlation: float = 0.95
-    """Smallest correlation of a smeared frame with the smeared reference for the dense
-    alignment to count (ECC's coefficient, -1..1)."""
+    """Smallest correlation of the frame with the warped reference for a dense alignment
+    to count: a smeared frame in backfill, or where corners slide along edges (ECC's
+    coefficient, -1..1)."""
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
