@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from naive import naive_map  # noqa: E402
 
 from gazemap import __version__, open_recording  # noqa: E402
-from gazemap.mapping import keyframe_setup, map_recording, write_result  # noqa: E402
+from gazemap.mapping import map_keyframe, map_recording, write_result  # noqa: E402
 from gazemap.mapping.chain import map_chain  # noqa: E402
 from gazemap.references import load_reference  # noqa: E402
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
@@ -95,13 +95,13 @@ def keyframe_accuracy(scenes: list[str], out: Path, seed: int, chain: bool) -> l
         for a in kf["aois"]:
             img = cv2.imread(str(path / "references" / f"{a['name']}.png"))
             aspect[a["name"]] = img.shape[0] / img.shape[1]
-        ref, aois = keyframe_setup(rec, kf["keyframe"], kf["aois"])
-        ours = map_recording(rec, [ref], aois)
-        rows.append({"scene": scene, "method": "gazemap (keyframe)", "refs": len(aois),
+        ours = map_keyframe(rec, kf["keyframe"], kf["aois"])
+        rows.append({"scene": scene, "method": "gazemap (keyframe)", "refs": len(kf["aois"]),
                      "fps": ours.run["frames_per_second"], **score_keyframe(path, ours.gaze, aspect)})
         if chain:
             thesis = map_chain(rec, kf["keyframe"], kf["aois"])
-            rows.append({"scene": scene, "method": f"chain ({thesis.run['features']})", "refs": len(aois),
+            rows.append({"scene": scene, "method": f"chain ({thesis.run['features']})",
+                         "refs": len(kf["aois"]),
                          "fps": thesis.run["frames_per_second"], **score_keyframe(path, thesis.gaze, aspect)})
         print(json.dumps(rows[-2:] if chain else rows[-1:], default=float), file=sys.stderr)
     return rows

@@ -10,7 +10,7 @@ import pytest
 
 from gazemap import open_recording
 from gazemap.errors import CancelledError, ConfigError
-from gazemap.mapping import AOI, keyframe_setup, map_recording, read_result, write_result
+from gazemap.mapping import AOI, keyframe_planes, map_keyframe, map_recording, read_result, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
 
@@ -105,11 +105,11 @@ def test_cache_makes_a_second_run_reuse_results(small, tmp_path):
 def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
     rec = open_recording(small)
     key = json.loads((small / "truth" / "keyframe_aois.json").read_text())
-    ref, aois = keyframe_setup(rec, key["keyframe"], key["aois"])
-    assert ref.name == f"keyframe_{key['keyframe']}" and len(aois) == len(key["aois"])
-    res = map_recording(rec, [ref], aois)
+    res = map_keyframe(rec, key["keyframe"], key["aois"])
+    name = f"keyframe_{key['keyframe']}"
+    assert [r.name for r in res.references] == [name] and len(res.aois) == len(key["aois"])
     truth = pd.read_csv(small / "truth" / "gaze.csv", keep_default_na=False)
-    names = {a.name for a in aois}
+    names = {a.name for a in res.aois}
     conf = res.gaze["confidence"] >= 0.6
     t_aoi = truth["aoi"].where(truth["aoi"].isin(names), "")
     pred = res.gaze["aoi"].fillna("")
@@ -118,6 +118,59 @@ def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
     both = conf & (pred != "") & (pred == t_aoi)
     du = np.abs(res.gaze["aoi_x"][both] - truth["aoi_x"][both].astype(float))
     assert np.median(du) < 0.01
+
+
+def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
+    """The keyframe shows three paintings; the viewer turns between two of them.  One
+    homography from the whole keyframe found the painting looked at in half of these
+    samples (recall 0.50); a plane per ROI finds it in nearly all."""
+    clip = render("calm", seconds=6.0, size=(480, 270), seed=0)
+    rec = open_recording(clip)
+    key = json.loads((clip / "truth" / "keyframe_aois.json").read_text())
+    name = f"keyframe_{key['keyframe']}"
+    res = map_keyframe(rec, key["keyframe"], key["aois"])
+    assert sorted(res.run["planes"]) == sorted(a["name"] for a in key["aois"])
+    truth = pd.read_csv(clip / "truth" / "gaze.csv", keep_default_na=False)
+    t_aoi = truth["aoi"].where(truth["aoi"].isin(res.run["planes"]), "").to_numpy()
+    on = (res.gaze["confidence"] >= 0.6).to_numpy() & (t_aoi != "")
+    assert len(set(t_aoi[on])) >= 2
+    assert (res.gaze["aoi"].to_numpy()[on] == t_aoi[on]).mean() >= 0.95
+    assert set(res.gaze["reference"]) <= {"", name}
+    # each frame's homography is that of the plane its gaze samples fell on
+    hom = res.homographies[name].set_index("frame")
+    hits = res.gaze[res.gaze["aoi"] != ""]
+    looked = hits.groupby("frame")["aoi"].agg(lambda a: a.mode().iloc[0])
+    assert (hom.loc[looked.index, "plane"] == looked).mean() >= 0.98
+    # the keyframe positions are those of the chosen plane's homography
+    planes = res.planes[name]
+    assert len(planes) == len(hom) * len(key["aois"])
+    write_result(res, tmp_path / "out")
+    back = read_result(tmp_path / "out")
+    pd.testing.assert_frame_equal(back.planes[name], planes, check_dtype=False)
+    pd.testing.assert_frame_equal(back.homographies[name], res.homographies[name], check_dtype=False)
+
+
+def test_an_roi_inside_another_or_naming_its_plane_shares_it(small):
+    rec = open_recording(small)
+    key = json.loads((small / "truth" / "keyframe_aois.json").read_text())
+    outer = key["aois"][0]
+    c = np.asarray(outer["corners"])
+    detail = {"name": "detail", "corners": ((c - c.mean(axis=0)) * 0.4 + c.mean(axis=0)).tolist()}
+    toward_centre = np.sign(320 - c[:, 0].mean())  # the clip is 640 px wide
+    beside = {"name": "label", "corners": (c + [toward_centre * np.ptp(c[:, 0]) * 1.3, 0]).tolist()}
+    kp = keyframe_planes(rec, key["keyframe"], [detail, outer, beside])
+    assert kp.plane_of == [0, 0, 1] and kp.plane_names == [outer["name"], "label"]
+    kp = keyframe_planes(rec, key["keyframe"], [detail, outer, {**beside, "plane": "wall"},
+                                                 {**outer, "name": "other", "plane": "wall"}])
+    assert kp.plane_of == [0, 0, 1, 1] and kp.plane_names == [outer["name"], "wall"]
+    # a plane's mask is its ROIs grown by the margin, and nothing else of the keyframe
+    mask = kp.planes[0].mask
+    assert mask is not None
+    ys, xs = np.nonzero(mask)
+    und = kp.aois[1].corners
+    grown = (und - und.mean(axis=0)) * 1.2 + und.mean(axis=0)
+    assert abs(xs.min() - grown[:, 0].min()) <= 1.5 and abs(xs.max() - grown[:, 0].max()) <= 1.5
+    assert abs(ys.min() - grown[:, 1].min()) <= 1.5 and abs(ys.max() - grown[:, 1].max()) <= 1.5
 
 
 def test_cancel_stops_cleanly(small, tmp_path):

@@ -25,6 +25,20 @@ def sample_points(image: NDArray, x: NDArray, y: NDArray, border: float | None =
     return flat[:, 0] if image.ndim == 2 else flat
 
 
+def in_mask(mask: NDArray[np.uint8] | None, xy: NDArray) -> NDArray[np.bool_]:
+    """Which points (N, 2) fall on a usable pixel (> 0) of ``mask`` (every finite point
+    without a mask)."""
+    ok = np.isfinite(xy).all(axis=1)
+    if mask is None:
+        return ok
+    h, w = mask.shape
+    ix = np.round(np.where(ok, xy[:, 0], -1)).astype(np.int64)
+    iy = np.round(np.where(ok, xy[:, 1], -1)).astype(np.int64)
+    ok &= (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    ok[ok] = mask[iy[ok], ix[ok]] > 0
+    return ok
+
+
 def inside(xy: NDArray, size: tuple[int, int]) -> NDArray[np.bool_]:
     """Points (N, 2) within an image of ``size`` (W, H), pixel edges at -0.5 and W-0.5."""
     w, h = size

@@ -219,7 +219,7 @@ def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
-    from .mapping import AOI, keyframe_setup, load_aois, map_recording
+    from .mapping import AOI, load_aois, map_keyframe, map_recording
     from .mapping.cache import default_cache_dir
     from .progress import ProgressBar
     from .references import load_reference
@@ -240,12 +240,12 @@ def _cmd_map(args: argparse.Namespace) -> int:
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
-        ref, aois = keyframe_setup(rec, args.keyframe, raw)
-        refs = [ref]
-    else:
-        refs = [load_reference(p) for p in args.reference]
-        aois = [AOI(a["name"], a["reference"], a["corners"])
-                for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
+        result = map_keyframe(rec, args.keyframe, raw, frames=section, cache_dir=cache,
+                              progress=ProgressBar("mapping"))
+        return _written(result, args.out)
+    refs = [load_reference(p) for p in args.reference]
+    aois = [AOI(a["name"], a["reference"], a["corners"])
+            for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"))
     return _written(result, args.out)

@@ -1,8 +1,9 @@
 """Gaze mapping: time alignment, homographies applied to gaze, AOIs, occlusion, outputs."""
 
 from .aoi import AOI, load_aois, whole_image_aoi
-from .engine import MapConfig, MappingResult, keyframe_setup, map_recording
+from .engine import MapConfig, MappingResult, map_recording
+from .keyframe import keyframe_planes, map_keyframe
 from .output import read_result, write_result
 
-__all__ = ["AOI", "MapConfig", "MappingResult", "keyframe_setup", "load_aois", "map_recording",
-           "read_result", "whole_image_aoi", "write_result"]
+__all__ = ["AOI", "MapConfig", "MappingResult", "keyframe_planes", "load_aois", "map_keyframe",
+           "map_recording", "read_result", "whole_image_aoi", "write_result"]

@@ -78,7 +78,8 @@ def whole_image_aoi(name: str, width: int, height: int) -> AOI:
 
 
 def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
-    """Read an AOIs file; entries come back as dicts with name, reference, corners.
+    """Read an AOIs file; entries come back as dicts with name, reference, corners and,
+    where given, plane (keyframe mode: AOIs naming the same plane are registered as one).
 
     ``reference`` may be left out when there is one reference.  Corners are checked
     here for shape; their space (reference or raw keyframe pixels) is the caller's.
@@ -110,5 +111,10 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
         if not _convex_in_order(corners):
             raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
                               "order top-left, top-right, bottom-right, bottom-left", path)
-        out.append({"name": str(name), "reference": ref, "corners": corners})
+        entry = {"name": str(name), "reference": ref, "corners": corners}
+        if item.get("plane") is not None:
+            if not isinstance(item["plane"], str) or not item["plane"]:
+                raise FormatError(f"AOI {name!r}: plane must be a name (text)", path)
+            entry["plane"] = item["plane"]
+        out.append(entry)
     return out

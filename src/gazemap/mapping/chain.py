@@ -16,9 +16,9 @@ from ..errors import ConfigError
 from ..recording import Recording
 from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, feature_name
 from ..video import VideoReader
-from .aoi import whole_image_aoi
 from .cache import digest, fingerprint_file
-from .engine import MapConfig, MappingResult, _assemble, finish, keyframe_setup
+from .engine import MapConfig, MappingResult, _assemble, finish
+from .keyframe import keyframe_planes
 
 __all__ = ["map_chain", "precompute", "chain_key"]
 
@@ -76,7 +76,8 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     if not f0 <= keyframe < f1:
         raise ConfigError(f"keyframe {keyframe} is outside the section {f0}..{f1 - 1}")
     t_start = time.perf_counter()
-    ref, aois = keyframe_setup(recording, keyframe, raw_aois, config)
+    kp = keyframe_planes(recording, keyframe, raw_aois, config)
+    ref, aois = kp.key, kp.aois
     tracker, cache, p = _tracker(recording, config, chain, cache_dir)
     cached_before = len(cache.pairs)
     t = time.perf_counter()
@@ -86,8 +87,7 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     und = recording.camera.undistorted_from_raw(recording.gaze.xy, p)
     t = time.perf_counter()
     occl = np.full(len(recording.gaze), np.nan)
-    rois = aois or [whole_image_aoi(ref.name, *ref.size)]
-    result = _assemble(recording, [ref], rois, config, (f0, f1), und, {ref.name: hs},
+    result = _assemble(recording, [ref], aois, config, (f0, f1), und, {ref.name: hs},
                        {ref.name: res.status}, {ref.name: res.inliers}, {ref.name: occl})
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start

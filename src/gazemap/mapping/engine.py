@@ -22,10 +22,10 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import __version__
-from .._imaging import inside
+from .._imaging import in_mask, inside
 from ..errors import CancelledError, ConfigError
 from ..recording import LOW_CONFIDENCE, Recording
-from ..references import Reference, keyframe_reference
+from ..references import Reference
 from ..tracking.anchor import LOST, REGISTERED, AnchorTracker, ChunkResult, prepare_reference
 from ..tracking.config import TrackerConfig
 from ..tracking.homography import apply
@@ -34,7 +34,7 @@ from .aoi import AOI, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
 from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
 
-__all__ = ["MapConfig", "MappingResult", "map_recording", "keyframe_setup", "STATUSES"]
+__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES"]
 
 Array = NDArray[np.float64]
 STATUSES = ("mapped", "not_visible", "occluded", "low_confidence", "outside_video")
@@ -52,6 +52,9 @@ class MapConfig:
     """Samples below this confidence are reported, not mapped (0..1)."""
     balance: float = 1.0
     """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
+    keyframe_margin: float = 0.1
+    """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
+    side (the picture's frame, the wall around it: texture to register on) (share)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -69,30 +72,9 @@ class MappingResult:
     run: dict[str, Any]
     scene_gaze: pd.DataFrame | None = None
     """The input gaze in raw scene pixels: timestamp, x, y, confidence (one row per sample)."""
-
-
-# ---------------------------------------------------------------------------- keyframe
-def keyframe_setup(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
-                   config: MapConfig = MapConfig()) -> tuple[Reference, list[AOI]]:
-    """The thesis's workflow: the undistorted keyframe as the reference; AOI corners
-    clicked on the raw keyframe are undistorted into it."""
-    p = rec.camera.undistorted_camera_matrix(config.balance)
-    ref = keyframe_reference(rec, frame, p)
-    aois = []
-    for a in raw_aois or []:
-        corners = rec.camera.undistorted_from_raw(np.asarray(a["corners"], np.float64), p)
-        if not np.isfinite(corners).all():
-            raise ConfigError(f"AOI {a['name']!r} has corners outside the lens model's range")
-        aois.append(AOI(a["name"], ref.name, corners))
-    if aois:  # register on the AOIs' surroundings: they are what must be located
-        hull = cv2.convexHull(np.vstack([a.corners for a in aois]).astype(np.float32))
-        centre = hull.reshape(-1, 2).mean(axis=0)
-        grown = (hull.reshape(-1, 2) - centre) * 1.6 + centre
-        mask = np.zeros(ref.image.shape[:2], np.uint8)
-        cv2.fillPoly(mask, [np.round(grown).astype(np.int32)], 255)
-        assert ref.mask is not None
-        ref = Reference(ref.name, ref.image, cv2.bitwise_and(mask, ref.mask))
-    return ref, aois
+    planes: dict[str, pd.DataFrame] = field(default_factory=dict)
+    """Keyframe mode: per reference, the homographies of each of its planes (the table of
+    ``homographies`` with a first column ``plane``, one row per plane and frame)."""
 
 
 # ---------------------------------------------------------------------------- main entry
@@ -367,7 +349,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     for r in references:
         xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times)
         pos[r.name] = xy
-        on[r.name] = inside(xy, r.size)
+        on[r.name] = inside(xy, r.size) & in_mask(r.mask, xy)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,
                                         "visible": np.isfinite(xy).all(axis=1).astype(int),
                                         "x": xy[:, 0], "y": xy[:, 1]})

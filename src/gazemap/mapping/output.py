@@ -9,6 +9,8 @@ one back.
     <reference>/homographies.csv  frame, timestamp, status, inliers, h00..h22
                                   (undistorted scene pixels -> reference pixels)
     <reference>/reference.png     the reference image
+    <reference>/planes.csv        keyframe mode: plane, then the columns of homographies.csv,
+                                  for each plane (ROI) of the keyframe
     aois.json                     the AOIs used, in reference pixels
     run.json                      parameters, versions, timings, counts per status, camera
 
@@ -50,6 +52,8 @@ def write_result(result: MappingResult, out: Path) -> Path:
             result.homographies[ref.name].to_csv(folder / "homographies.csv", index=False,
                                                  float_format="%.10g")
             cv2.imwrite(str(folder / "reference.png"), ref.image)
+            if ref.name in result.planes:
+                result.planes[ref.name].to_csv(folder / "planes.csv", index=False, float_format="%.10g")
         aois = {"aois": [{"name": a.name, "reference": a.reference,
                           "corners": a.corners.round(4).tolist()} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
@@ -86,7 +90,7 @@ def read_result(out: str | Path) -> MappingResult:
     scene = read_table(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
     if len(scene) != len(gaze):
         raise FormatError(f"has {len(scene)} rows but gaze.csv has {len(gaze)}", out / "scene_gaze.csv")
-    refs, per_ref, homs = [], {}, {}
+    refs, per_ref, homs, planes = [], {}, {}, {}
     for name in run.get("references", []):
         folder = out / name
         image = cv2.imread(str(folder / "reference.png"), cv2.IMREAD_COLOR)
@@ -96,10 +100,15 @@ def read_result(out: str | Path) -> MappingResult:
         per_ref[name] = read_table(folder / "gaze.csv", ["timestamp", "frame", "visible", "x", "y"])
         homs[name] = read_table(folder / "homographies.csv", ["frame", "timestamp", "inliers"])
         homs[name]["status"] = homs[name]["status"].astype(str)
+        if (folder / "planes.csv").is_file():
+            planes[name] = read_table(folder / "planes.csv", ["frame", "timestamp", "inliers"])
+            for col in ("plane", "status"):
+                planes[name][col] = planes[name][col].fillna("").astype(str)
+            homs[name]["plane"] = homs[name]["plane"].fillna("").astype(str)
     aoi_data = _json(out / "aois.json").get("aois", [])
     try:
         aois = [AOI(a["name"], a["reference"], np.asarray(a["corners"], np.float64))
                 for a in aoi_data]
     except (KeyError, TypeError, ValueError) as exc:
         raise FormatError(f"bad AOI entry ({exc})", out / "aois.json") from None
-    return MappingResult(gaze, per_ref, homs, refs, aois, run, scene)
+    return MappingResult(gaze, per_ref, homs, refs, aois, run, scene, planes)
