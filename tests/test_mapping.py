@@ -102,6 +102,20 @@ def test_cache_makes_a_second_run_reuse_results(small, tmp_path):
     assert set(second.gaze["aoi"].fillna("")) <= {"", "left half"}
 
 
+def test_a_reference_maps_alike_alone_or_with_others_and_is_cached_on_its_own(small, tmp_path):
+    rec = open_recording(small)
+    refs = _refs(small)
+    first = refs[0].name
+    alone = map_recording(rec, refs[:1], cache_dir=tmp_path)
+    together = map_recording(rec, refs, cache_dir=tmp_path)
+    assert together.run["chunks_from_cache"] == 0 and together.run["reference_chunks_from_cache"] == 1
+    pd.testing.assert_frame_equal(alone.homographies[first], together.homographies[first])
+    fresh = map_recording(rec, refs)
+    for r in refs:
+        pd.testing.assert_frame_equal(fresh.homographies[r.name], together.homographies[r.name])
+    pd.testing.assert_frame_equal(fresh.gaze, together.gaze)
+
+
 def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
     rec = open_recording(small)
     key = json.loads((small / "truth" / "keyframe_aois.json").read_text())
@@ -168,7 +182,7 @@ def test_an_roi_inside_another_or_naming_its_plane_shares_it(small):
     assert mask is not None
     ys, xs = np.nonzero(mask)
     und = kp.aois[1].corners
-    grown = (und - und.mean(axis=0)) * 1.2 + und.mean(axis=0)
+    grown = (und - und.mean(axis=0)) * 1.08 + und.mean(axis=0)  # a margin of 4 % on each side
     assert abs(xs.min() - grown[:, 0].min()) <= 1.5 and abs(xs.max() - grown[:, 0].max()) <= 1.5
     assert abs(ys.min() - grown[:, 1].min()) <= 1.5 and abs(ys.max() - grown[:, 1].max()) <= 1.5
 

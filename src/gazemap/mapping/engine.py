@@ -26,7 +26,14 @@ from .._imaging import in_mask, inside
 from ..errors import CancelledError, ConfigError
 from ..recording import LOW_CONFIDENCE, Recording
 from ..references import Reference
-from ..tracking.anchor import LOST, REGISTERED, AnchorTracker, ChunkResult, prepare_reference
+from ..tracking.anchor import (
+    LOST,
+    REGISTERED,
+    AnchorTracker,
+    ChunkResult,
+    PreparedReference,
+    prepare_reference,
+)
 from ..tracking.config import TrackerConfig
 from ..tracking.homography import apply
 from ..video import VideoReader, bracket, nearest
@@ -52,9 +59,12 @@ class MapConfig:
     """Samples below this confidence are reported, not mapped (0..1)."""
     balance: float = 1.0
     """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
-    keyframe_margin: float = 0.1
+    keyframe_margin: float = 0.04
     """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
-    side (the picture's frame, the wall around it: texture to register on) (share)."""
+    side, for the ROI's own border (the edge of a picture against its frame) (share).
+    Wider margins take in the frame and the wall, alike around every picture of a
+    gallery: at 0.1 one picture's plane was registered onto another (precision 0.95
+    instead of 1.0 on the fast scenes); 0 located 1-3 % fewer samples on one of them."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -121,7 +131,8 @@ def map_recording(
     n_frames = f1 - f0
     result.run.update({
         "gazemap_version": __version__, "opencv_version": cv2.__version__, "method": "anchor",
-        "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached,
+        "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached[0],
+        "reference_chunks_from_cache": cached[1],
         "frames_per_second": n_frames / max(timings["total_s"], 1e-9), "timings": timings,
         "config": config.to_dict(), "references": names,
         "undistorted_camera_matrix": p.tolist(),
@@ -151,7 +162,6 @@ class _Job:
                  cancel: Callable[[], bool] | None):
         self.rec, self.prepared, self.p, self.cfg = rec, prepared, p, config
         self.progress, self.cancel = progress, cancel
-        self.tracker = AnchorTracker(rec.camera, p, prepared, config.tracker)
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
@@ -159,13 +169,20 @@ class _Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        key = digest("anchor-v4", fingerprint_file(rec.video_path), rec.frame_times,
-                     g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict(),
-                     [(r.reference.name, r.reference.image, r.reference.mask) for r in prepared])
-        self.cache = ChunkCache(cache_dir, key)
+        # one cache entry per reference and chunk: a reference's results do not depend on
+        # the other references (nor on its name), so adding one, or another ROI's plane,
+        # leaves the others' entries valid
+        common = digest("anchor-v5", fingerprint_file(rec.video_path), rec.frame_times,
+                        g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict())
+        self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
+                                                                       r.reference.mask))
+                       for r in prepared}
 
     def run(self, f0: int, f1: int) -> tuple[dict[str, Array], dict[str, NDArray[np.int8]],
-                                             dict[str, NDArray[np.int32]], dict[str, Array], int]:
+                                             dict[str, NDArray[np.int32]], dict[str, Array],
+                                             tuple[int, int]]:
+        """Per-frame results of frames ``f0..f1-1``, and how many chunks (every reference)
+        and chunk-reference pairs came from the cache."""
         size = self.cfg.tracker.chunk_frames
         names = [r.reference.name for r in self.prepared]
         n_gaze = len(self.rec.gaze)
@@ -175,7 +192,7 @@ class _Job:
         st = {n: np.zeros(c_stop - c_start, np.int8) for n in names}
         inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
         occl = {n: np.full(n_gaze, np.nan) for n in names}
-        cached, done = 0, 0
+        cached, from_cache, done = 0, 0, 0
         ahead = self.cfg.tracker.chunk_lookahead
         with VideoReader(self.rec.video_path) as reader:
             gen: Iterator[tuple[int, NDArray[np.uint8]]] | None = None
@@ -183,37 +200,43 @@ class _Job:
             next_index = -1
             for c in range(first, last + 1):
                 a, b = c * size, min((c + 1) * size, self.rec.frame_count)
-                data = self.cache.load(c)
-                if data is None:
+                data = {n: self.caches[n].load(c) for n in names}
+                missing = [r for r in self.prepared if data[r.reference.name] is None]
+                if missing:
                     if gen is None or next_index != a:
                         gen, kept = reader.frames(a, self.rec.frame_count), []
                     extra = min(ahead, self.rec.frame_count - b)
                     tail: list[tuple[int, NDArray[np.uint8]]] = []
                     frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
-                    data = self._compute(frames, a, b - a, extra)
+                    computed = self._compute(missing, frames, a, b - a, extra)
                     kept = tail
                     next_index = b
-                    self.cache.save(c, data)
+                    for n, arrays in computed.items():
+                        self.caches[n].save(c, arrays)
+                        data[n] = arrays
                 else:
                     cached += 1
-                for j, n in enumerate(names):
-                    hs[n][a - c_start: b - c_start] = data[f"h{j}"]
-                    st[n][a - c_start: b - c_start] = data[f"s{j}"]
-                    inl[n][a - c_start: b - c_start] = data[f"i{j}"]
-                    occl[n][data[f"oi{j}"]] = data[f"ov{j}"]
+                from_cache += len(names) - len(missing)
+                for n in names:
+                    d = data[n]
+                    assert d is not None
+                    hs[n][a - c_start: b - c_start] = d["h"]
+                    st[n][a - c_start: b - c_start] = d["s"]
+                    inl[n][a - c_start: b - c_start] = d["i"]
+                    occl[n][d["oi"]] = d["ov"]
                 done += b - a
                 if self.progress is not None:
                     self.progress(done, c_stop - c_start)
         sl = slice(f0 - c_start, f1 - c_start)
         return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
-                {n: inl[n][sl] for n in names}, occl, cached)
+                {n: inl[n][sl] for n in names}, occl, (cached, from_cache))
 
-    def _compute(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], start: int,
-                 count: int, ahead: int = 0) -> dict[str, np.ndarray]:
-        """Register ``count`` frames from ``start``; ``ahead`` more frames are processed
-        (and discarded) so that a reference found just after the chunk is followed back
-        into its last frames, as it would be inside a chunk."""
-        names = [r.reference.name for r in self.prepared]
+    def _compute(self, refs: list[PreparedReference], frames: Iterator[tuple[int, NDArray[np.uint8]]],
+                 start: int, count: int, ahead: int = 0) -> dict[str, dict[str, np.ndarray]]:
+        """Register ``count`` frames from ``start`` to ``refs``; ``ahead`` more frames are
+        processed (and discarded) so that a reference found just after the chunk is
+        followed back into its last frames, as it would be inside a chunk."""
+        names = [r.reference.name for r in refs]
         scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
 
         def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
@@ -222,15 +245,15 @@ class _Job:
             if index < start + count:
                 self._occlusion(index, gray, hs, scores)
 
-        res: ChunkResult = self.tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
-                                                  core=count)
-        out: dict[str, np.ndarray] = {}
-        for j, n in enumerate(names):
-            out[f"h{j}"] = res.homographies[n][:count]
-            out[f"s{j}"], out[f"i{j}"] = res.status[n][:count], res.inliers[n][:count]
+        tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker)
+        res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
+                                             core=count)
+        out: dict[str, dict[str, np.ndarray]] = {}
+        for n in names:
             idx = np.concatenate([s[0] for s in scores[n]]) if scores[n] else np.zeros(0, np.intp)
             val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
-            out[f"oi{j}"], out[f"ov{j}"] = idx, val
+            out[n] = {"h": res.homographies[n][:count], "s": res.status[n][:count],
+                      "i": res.inliers[n][:count], "oi": idx, "ov": val}
         return out
 
     def _confident_samples(self, index: int) -> NDArray[np.intp]:
@@ -251,6 +274,8 @@ class _Job:
         idx = self._confident_samples(index)
         g = self.rec.gaze
         for ref in self.prepared:
+            if ref.reference.name not in scores:
+                continue
             h = hs.get(ref.reference.name)
             if h is None or idx.size == 0:
                 continue

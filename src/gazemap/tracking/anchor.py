@@ -250,9 +250,9 @@ class AnchorTracker:
         With ``core``, frames from ``core`` on are a look-ahead: processing stops there
         unless a reference is lost at frame ``core - 1``, and once every such reference
         has been found again (and followed back).  OpenCV's random state is seeded with
-        ``start`` so that a chunk gives the same result however it is reached (cache,
-        cluster worker, another run)."""
-        cv2.setRNGSeed(start)
+        the frame's number before each reference's step, so that a reference's results
+        depend neither on how the chunk is reached (cache, cluster worker, another run)
+        nor on the other references."""
         names = [r.reference.name for r in self.refs]
         hs = {n: np.full((count, 3, 3), np.nan) for n in names}
         st = {n: np.zeros(count, np.int8) for n in names}
@@ -277,6 +277,7 @@ class AnchorTracker:
             search = _Searches(self, gray, gaze)
             for ref in self.refs:
                 n = ref.reference.name
+                cv2.setRNGSeed(index)
                 status, count_in = self._step(ref, states[n], gray, prev, search)
                 st[n][k], inl[n][k] = status, count_in
                 if states[n].h is not None and status != LOST:
