@@ -33,6 +33,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_mapping.py
+	$(BIN)/python bench/bench_cache.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache

@@ -168,6 +168,21 @@ def test_chain_maps_the_calm_clip(small, keyframe_setup, chained):
     assert f1 > 0.8
 
 
+def test_chain_maps_alike_whatever_opencv_drew_before(keyframe_setup):
+    """FLANN's trees and RANSAC draw from OpenCV's random state; each pair is seeded, so a
+    run does not depend on what the process did before it."""
+    rec, key, aois = keyframe_setup
+    section = (max(0, key - 12), min(rec.frame_count, key + 12))
+    runs = []
+    for seed in (1, 2):
+        cv2.setRNGSeed(seed)
+        cv2.randu(np.zeros(100), 0, 1)  # draw something
+        runs.append(map_chain(rec, key, aois, frames=section).homographies[f"keyframe_{key}"])
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(runs[0], runs[1])
+
+
 def test_backtracking_carries_earlier_frames_to_the_keyframe():
     rng = np.random.default_rng(0)
     steps = np.tile(np.eye(3), (6, 1, 1))

@@ -158,10 +158,42 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
     # the keyframe positions are those of the chosen plane's homography
     planes = res.planes[name]
     assert len(planes) == len(hom) * len(key["aois"])
+    # the scene video draws each ROI with its own plane's homographies
+    from gazemap.viz.video import _aoi_homographies, _homographies
+
+    hcols = [f"h{i}{j}" for i in range(3) for j in range(3)]
+    for a, (nums, hs) in _aoi_homographies(res, _homographies(res)):
+        rows = planes[planes["plane"] == a.name]
+        np.testing.assert_array_equal(nums, rows["frame"])
+        np.testing.assert_array_equal(hs.reshape(-1, 9), rows[hcols].to_numpy())
+    from gazemap.export import result_tables
+
+    assert result_tables(res)[f"{name}_planes"] is planes
     write_result(res, tmp_path / "out")
     back = read_result(tmp_path / "out")
     pd.testing.assert_frame_equal(back.planes[name], planes, check_dtype=False)
     pd.testing.assert_frame_equal(back.homographies[name], res.homographies[name], check_dtype=False)
+
+
+def test_cli_keyframe_mode_reports_each_plane(render, tmp_path, capsys):
+    from gazemap.cli import main as cli
+
+    clip = render("calm", seconds=6.0, size=(480, 270), seed=0)
+    key = json.loads((clip / "truth" / "keyframe_aois.json").read_text())
+    aois = tmp_path / "rois.json"
+    aois.write_text(json.dumps({"aois": key["aois"]}))
+    out = tmp_path / "o"
+    assert cli(["map", str(clip), "--keyframe", str(key["keyframe"]), "--aois", str(aois), "--out",
+                str(out), "--no-cache"]) == 0
+    printed = capsys.readouterr().out
+    assert "planes located in: " in printed and all(a["name"] in printed for a in key["aois"])
+    name = f"keyframe_{key['keyframe']}"
+    written = {p.name for p in (out / name).iterdir()}
+    assert {"gaze.csv", "homographies.csv", "planes.csv", "reference.png"} <= written
+    aois.write_text(json.dumps({"aois": [{**key["aois"][0], "plane": 3}]}))
+    assert cli(["map", str(clip), "--keyframe", str(key["keyframe"]), "--aois", str(aois), "--out",
+                str(tmp_path / "o2"), "--no-cache"]) == 2
+    assert "plane must be a name" in capsys.readouterr().err and not (tmp_path / "o2").exists()
 
 
 def test_an_roi_inside_another_or_naming_its_plane_shares_it(small):
@@ -177,6 +209,9 @@ def test_an_roi_inside_another_or_naming_its_plane_shares_it(small):
     kp = keyframe_planes(rec, key["keyframe"], [detail, outer, {**beside, "plane": "wall"},
                                                  {**outer, "name": "other", "plane": "wall"}])
     assert kp.plane_of == [0, 0, 1, 1] and kp.plane_names == [outer["name"], "wall"]
+    off = {"name": "off", "corners": [[700, 10], [760, 10], [760, 60], [700, 60]]}  # right of the frame
+    with pytest.raises(ConfigError, match="off"):
+        keyframe_planes(rec, key["keyframe"], [outer, off])
     # a plane's mask is its ROIs grown by the margin, and nothing else of the keyframe
     mask = kp.planes[0].mask
     assert mask is not None

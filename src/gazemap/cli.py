@@ -259,6 +259,10 @@ def _written(result, out: Path) -> int:
     total = max(1, sum(counts.values()))
     print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "
           f"frames/s: " + ", ".join(f"{k} {v / total:.1%}" for k, v in counts.items()))
+    planes = result.run.get("planes", {})
+    if len(planes) > 1:  # keyframe mode: where each ROI's plane was found
+        print("planes located in: " + ", ".join(f"{name} {v['share_of_frames_located']:.1%} of frames"
+                                                for name, v in planes.items()))
     print(f"wrote {out}")
     return 0
 

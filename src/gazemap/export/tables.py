@@ -17,13 +17,16 @@ TABLE_FORMATS = ("csv", "parquet")
 def result_tables(result: MappingResult, extra: dict[str, pd.DataFrame] | None = None
                   ) -> dict[str, pd.DataFrame]:
     """Table name -> DataFrame: gaze, scene_gaze, <reference>_gaze,
-    <reference>_homographies, and ``extra`` (fixations, aoi_metrics)."""
+    <reference>_homographies, <reference>_planes (keyframe mode), and ``extra``
+    (fixations, aoi_metrics)."""
     tables = {"gaze": result.gaze}
     if result.scene_gaze is not None:
         tables["scene_gaze"] = result.scene_gaze
     for ref in result.references:
         tables[f"{ref.name}_gaze"] = result.per_reference[ref.name]
         tables[f"{ref.name}_homographies"] = result.homographies[ref.name]
+        if ref.name in result.planes:
+            tables[f"{ref.name}_planes"] = result.planes[ref.name]
     tables.update(extra or {})
     return tables
 

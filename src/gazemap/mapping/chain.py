@@ -30,7 +30,7 @@ def chain_key(rec: Recording, p: np.ndarray, cfg: ChainConfig) -> str:
     pair_settings = {k: v for k, v in cfg.to_dict().items()
                      if k in ("unsharp_sigma", "unsharp_amount", "clahe_clip", "clahe_tile", "features",
                               "surf_hessian", "ratio", "ransac_px", "min_matches", "central_rect")}
-    return digest("chain-v1", fingerprint_file(rec.video_path), rec.camera.to_dict(), p, pair_settings,
+    return digest("chain-v2", fingerprint_file(rec.video_path), rec.camera.to_dict(), p, pair_settings,
                   feature_name(cfg))
 
 

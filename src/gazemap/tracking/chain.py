@@ -392,7 +392,11 @@ class _Window:
         cached = self.tracker.cache.get(a, b)
         if cached is not None:
             return cached
-        h, n = self.tracker.detector.pair(self.get(a), self.get(b))
+        fa, fb = self.get(a), self.get(b)
+        # FLANN's randomized trees and RANSAC draw from OpenCV's random state: seeded by the
+        # pair, a pair's matrix is the same in every run, however the run was reached
+        cv2.setRNGSeed((a * 1_000_003 + b) % 2**31)
+        h, n = self.tracker.detector.pair(fa, fb)
         self.tracker.cache.put(a, b, h, n)
         return h, n
 

@@ -13,11 +13,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
 from .._io import atomic_file
 from ..camera import CameraModel
 from ..errors import CancelledError
+from ..mapping.aoi import AOI
 from ..mapping.engine import MappingResult
 from ..recording import Recording
 from ..video import VideoReader, VideoWriter
@@ -79,9 +81,28 @@ def _polyline(img: Image, pts: Array, colour: tuple[int, int, int], thickness: i
 
 
 def _homographies(result: MappingResult) -> dict[str, tuple[NDArray[np.int64], Array]]:
+    return {n: _table_homographies(df) for n, df in result.homographies.items()}
+
+
+def _table_homographies(df: pd.DataFrame) -> tuple[NDArray[np.int64], Array]:
     cols = [f"h{i}{j}" for i in range(3) for j in range(3)]
-    return {n: (df["frame"].to_numpy(np.int64), df[cols].to_numpy(np.float64).reshape(-1, 3, 3))
-            for n, df in result.homographies.items()}
+    return df["frame"].to_numpy(np.int64), df[cols].to_numpy(np.float64).reshape(-1, 3, 3)
+
+
+def _aoi_homographies(result: MappingResult,
+                      homs: dict) -> list[tuple[AOI, tuple[NDArray[np.int64], Array]]]:
+    """Each AOI with the homographies that carry it: its reference's, or in keyframe mode
+    its plane's."""
+    planes = result.run.get("planes", {})
+    out = []
+    for a in result.aois:
+        table = result.planes.get(a.reference)
+        plane = next((p for p, v in planes.items() if a.name in v.get("aois", [])), None)
+        if table is not None and plane is not None:
+            out.append((a, _table_homographies(table[table["plane"] == plane])))
+        else:
+            out.append((a, homs[a.reference]))
+    return out
 
 
 def _even(img: Image) -> Image:
@@ -110,19 +131,30 @@ class _Frames:
         return self.rows.get(frame, np.zeros(0, np.intp))
 
 
+def _at(homs: tuple[NDArray[np.int64], Array], index: int) -> Array | None:
+    """The homography of frame ``index``, None where there is none."""
+    nums, hs = homs
+    k = int(np.searchsorted(nums, index))
+    if k >= len(nums) or nums[k] != index or not np.isfinite(hs[k]).all():
+        return None
+    return hs[k]
+
+
 def _draw_scene(img: Image, index: int, t: float, result: MappingResult, homs: dict,
-                frames: _Frames, camera: CameraModel, p: Array, scene_xy: Array) -> None:
+                aoi_homs: list, frames: _Frames, camera: CameraModel, p: Array,
+                scene_xy: Array) -> None:
     thick = max(1, img.shape[1] // 640)
     for ref in result.references:
-        nums, hs = homs[ref.name]
-        k = int(np.searchsorted(nums, index))
-        if k >= len(nums) or nums[k] != index or not np.isfinite(hs[k]).all():
+        h_frame = _at(homs[ref.name], index)
+        if h_frame is None or ref.name in result.planes:  # a keyframe's outline: no one plane
             continue
         w, h = ref.size
         box = outline_ref(np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]))
-        _polyline(img, project_to_raw(box, hs[k], camera, p), REFERENCE_COLOUR, thick)
-        for a in (a for a in result.aois if a.reference == ref.name):
-            _polyline(img, project_to_raw(outline_ref(a.corners), hs[k], camera, p), AOI_COLOUR, thick)
+        _polyline(img, project_to_raw(box, h_frame, camera, p), REFERENCE_COLOUR, thick)
+    for a, a_homs in aoi_homs:
+        h_frame = _at(a_homs, index)
+        if h_frame is not None:
+            _polyline(img, project_to_raw(outline_ref(a.corners), h_frame, camera, p), AOI_COLOUR, thick)
     rows = frames.of(index)
     for i in rows:
         colour = STATUS_COLOURS.get(frames.status[i])
@@ -142,6 +174,7 @@ def write_scene_video(result: MappingResult, rec: Recording, path: Path,
                       cancel: Callable[[], bool] | None = None) -> Path:
     """The scene video of the mapped section with gaze, references and AOIs drawn."""
     homs = _homographies(result)
+    aoi_homs = _aoi_homographies(result, homs)
     nums = next(iter(homs.values()))[0]
     f0, f1 = int(nums[0]), int(nums[-1]) + 1
     p = np.asarray(result.run["undistorted_camera_matrix"], np.float64)
@@ -156,8 +189,8 @@ def write_scene_video(result: MappingResult, rec: Recording, path: Path,
                 if cancel is not None and cancel():
                     raise CancelledError("cancelled by the user")
                 img = np.ascontiguousarray(img)
-                _draw_scene(img, index, rec.frame_times[index] - t0, result, homs, frames, rec.camera,
-                            p, scene_xy)
+                _draw_scene(img, index, rec.frame_times[index] - t0, result, homs, aoi_homs, frames,
+                            rec.camera, p, scene_xy)
                 out.write(_even(img), rec.frame_times[index] - rec.frame_times[f0])
                 if progress is not None:
                     progress(index - f0 + 1, f1 - f0)
