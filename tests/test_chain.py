@@ -224,9 +224,9 @@ def test_a_rejected_pair_is_corrected_through_nearby_frames(keyframe_setup, chai
     corners = rect_corners(tuple(result.run["central_rectangle"]))
     pa = cv2.perspectiveTransform(corners[None].astype(np.float64), a)[0]
     pb = cv2.perspectiveTransform(corners[None].astype(np.float64), b)[0]
-    # nearly what the direct pair gave: composing two pair estimates adds their errors,
-    # largest at the rectangle's far corners
-    assert np.abs(pa.mean(axis=0) - pb.mean(axis=0)).max() < 3.0
+    # nearly what the direct pair gave (the wild pair is ~150 px off): composing two pair
+    # estimates, each RANSAC'd at 3 px, adds their errors, largest at the far corners
+    assert np.abs(pa.mean(axis=0) - pb.mean(axis=0)).max() < 5.0
     assert np.abs(pa - pb).max() < 15.0
 
 
