@@ -175,6 +175,54 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
     pd.testing.assert_frame_equal(back.homographies[name], res.homographies[name], check_dtype=False)
 
 
+def test_planes_merge_into_the_keyframe_by_where_samples_fall():
+    """Exact merge of two planes' results: a sample mapped on a plane keeps that plane's
+    position; one on neither takes the located plane whose region is nearest there."""
+    from gazemap.mapping.engine import MappingResult
+    from gazemap.mapping.keyframe import KeyframePlanes, merge_planes
+    from gazemap.references import Reference
+
+    img = np.zeros((100, 200, 3), np.uint8)
+    key = Reference("keyframe_7", img)
+    left = np.array([[10.0, 10], [60, 10], [60, 60], [10, 60]])
+    right = left + [120, 0]
+    aois = [AOI("a", "keyframe_7", left), AOI("b", "keyframe_7", right)]
+    planes = [Reference("keyframe_7.plane0", img), Reference("keyframe_7.plane1", img)]
+    kp = KeyframePlanes(key, aois, planes, [0, 1], [left, right], ["a", "b"])
+    n = 4  # samples: on a, on b, between (nearer b's region), b unlocated and a far off
+    t = np.arange(n) * 0.01
+    xy_a = np.array([[30.0, 30], [150, 30], [100, 30], [-300, 30]])
+    xy_b = np.array([[-50.0, 30], [140, 31], [101, 31], [np.nan, np.nan]])
+    frame = [0, 1, 0, 0]
+    per = {p.name: pd.DataFrame({"timestamp": t, "frame": frame,
+                                 "visible": np.isfinite(xy).all(axis=1).astype(int),
+                                 "x": xy[:, 0], "y": xy[:, 1]})
+           for p, xy in zip(planes, (xy_a, xy_b), strict=True)}
+    cols = {f"h{i}{j}": [float(i == j)] * 2 for i in range(3) for j in range(3)}
+    homs = {planes[0].name: pd.DataFrame({"frame": [0, 1], "timestamp": [0.0, 0.033],
+                                          "status": ["registered", "tracked"], "inliers": [50, 40], **cols}),
+            planes[1].name: pd.DataFrame({"frame": [0, 1], "timestamp": [0.0, 0.033],
+                                          "status": ["tracked", "tracked"], "inliers": [30, 10], **cols})}
+    gaze = pd.DataFrame({"timestamp": t, "frame": frame, "status": ["mapped", "mapped", "not_visible",
+                                                                          "not_visible"],
+                         "aoi": ["a", "b", "", ""], "aoi_x": np.nan, "aoi_y": np.nan,
+                         "reference": [planes[0].name, planes[1].name, "", ""],
+                         "ref_x": [30.0, 140, np.nan, np.nan], "ref_y": [30.0, 31, np.nan, np.nan],
+                         "confidence": 1.0})
+    run = {"share_of_frames_located": {planes[0].name: 1.0, planes[1].name: 1.0},
+           "registrations": {planes[0].name: 1, planes[1].name: 0}}
+    merged = merge_planes(MappingResult(gaze, per, homs, planes, aois, run), kp, 7)
+    assert list(merged.gaze["reference"]) == ["keyframe_7", "keyframe_7", "", ""]
+    pos = merged.per_reference["keyframe_7"]
+    np.testing.assert_array_equal(pos[["x", "y"]].to_numpy(), [[30, 30], [140, 31], [101, 31], [-300, 30]])
+    assert list(pos["visible"]) == [1, 1, 1, 1]
+    hom = merged.homographies["keyframe_7"]
+    # each frame takes the plane its samples fell on, not the one with the most inliers
+    assert list(hom["plane"]) == ["a", "b"] and list(hom["inliers"]) == [50, 10]
+    assert merged.run["planes"]["b"] == {"aois": ["b"], "share_of_frames_located": 1.0, "registrations": 0}
+    assert len(merged.planes["keyframe_7"]) == 4
+
+
 def test_cli_keyframe_mode_reports_each_plane(render, tmp_path, capsys):
     from gazemap.cli import main as cli
 
