@@ -238,6 +238,10 @@ def test_cli_keyframe_mode_reports_each_plane(render, tmp_path, capsys):
     name = f"keyframe_{key['keyframe']}"
     written = {p.name for p in (out / name).iterdir()}
     assert {"gaze.csv", "homographies.csv", "planes.csv", "reference.png"} <= written
+    assert cli(["report", str(out)]) == 0
+    report = (out / "report.html").read_text()
+    assert "Each ROI's plane" in report
+    assert all(f"<td>{a['name']}</td>" in report for a in key["aois"])
     aois.write_text(json.dumps({"aois": [{**key["aois"][0], "plane": 3}]}))
     assert cli(["map", str(clip), "--keyframe", str(key["keyframe"]), "--aois", str(aois), "--out",
                 str(tmp_path / "o2"), "--no-cache"]) == 2

@@ -140,6 +140,13 @@ def _quality(result: MappingResult) -> str:
         median = float(hom["inliers"].median()) if len(hom) else 0.0
         parts.append(f"<h3>{html.escape(ref.name)}</h3><p>located in {located:.1%} of frames; "
                      f"median inliers {median:.0f}</p>" + (_inlier_chart(hom) if located else ""))
+        planes = result.run.get("planes", {}) if ref.name in result.planes else {}
+        if planes:  # keyframe mode: where each ROI's plane was found
+            table = pd.DataFrame({"plane": list(planes),
+                                  "ROIs": [", ".join(v["aois"]) for v in planes.values()],
+                                  "located in (share of frames)": [f"{v['share_of_frames_located']:.1%}"
+                                                                   for v in planes.values()]})
+            parts.append("<p>Each ROI's plane:</p>" + _table(table))
     return "".join(parts)
 
 
