@@ -69,10 +69,10 @@ def keyframe_planes(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] |
     for k, label in enumerate(order):
         grown = [_grown(a.corners, config.keyframe_margin) for a, lab in zip(aois, labels, strict=True)
                  if lab == label]
-        mask = np.zeros(key.image.shape[:2], np.uint8)
+        mask: NDArray[np.uint8] = np.zeros(key.image.shape[:2], np.uint8)
         for quad in grown:
             cv2.fillConvexPoly(mask, np.round(quad).astype(np.int32), 255)
-        mask = cv2.bitwise_and(mask, key.mask)
+        mask[key.mask == 0] = 0
         if not mask.any():
             raise ConfigError(f"plane {label!r} lies outside the undistorted keyframe")
         planes.append(Reference(f"{key.name}.plane{k}", key.image, mask))

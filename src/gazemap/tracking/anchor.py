@@ -545,8 +545,9 @@ class AnchorTracker:
         w, h = ref.reference.size
         inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < h - 2)).astype(np.uint8) * 255
         if ref.reference.mask is not None:  # a keyframe's plane: only its own region
-            inside &= cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
+            inside[outside] = 0
         inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
         crop = gray[y0:y1, x0:x1]
         if np.count_nonzero(inside) < 400:
@@ -712,9 +713,9 @@ class AnchorTracker:
             return
         pts = pts.reshape(-1, 2).astype(np.float64) + [x0, y0]
         und = self.camera.undistorted_from_raw(pts, self.p)
-        good = np.isfinite(und).all(axis=1)
-        ref_xy = apply(s.h, np.where(good[:, None], und, 0.0))
-        good &= in_mask(ref.reference.mask, ref_xy)
+        finite = np.asarray(np.isfinite(und).all(axis=1), bool)
+        ref_xy = apply(s.h, np.where(finite[:, None], und, 0.0))
+        good = finite & in_mask(ref.reference.mask, ref_xy)
         s.raw = pts[good].astype(np.float32).reshape(-1, 1, 2)
         s.ref = ref_xy[good]
         s.velocity = np.zeros_like(s.raw)
