@@ -155,7 +155,7 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
     hits = res.gaze[res.gaze["aoi"] != ""]
     looked = hits.groupby("frame")["aoi"].agg(lambda a: a.mode().iloc[0])
     assert (hom.loc[looked.index, "plane"] == looked).mean() >= 0.98
-    # the keyframe positions are those of the chosen plane's homography
+    # every plane's homographies, one row per plane and frame
     planes = res.planes[name]
     assert len(planes) == len(hom) * len(key["aois"])
     # the scene video draws each ROI with its own plane's homographies
@@ -188,7 +188,7 @@ def test_planes_merge_into_the_keyframe_by_where_samples_fall():
     right = left + [120, 0]
     aois = [AOI("a", "keyframe_7", left), AOI("b", "keyframe_7", right)]
     planes = [Reference("keyframe_7.plane0", img), Reference("keyframe_7.plane1", img)]
-    kp = KeyframePlanes(key, aois, planes, [0, 1], [left, right], ["a", "b"])
+    kp = KeyframePlanes(7, key, aois, planes, [0, 1], [left, right], ["a", "b"])
     n = 4  # samples: on a, on b, between (nearer b's region), b unlocated and a far off
     t = np.arange(n) * 0.01
     xy_a = np.array([[30.0, 30], [150, 30], [100, 30], [-300, 30]])
@@ -211,7 +211,7 @@ def test_planes_merge_into_the_keyframe_by_where_samples_fall():
                          "confidence": 1.0})
     run = {"share_of_frames_located": {planes[0].name: 1.0, planes[1].name: 1.0},
            "registrations": {planes[0].name: 1, planes[1].name: 0}}
-    merged = merge_planes(MappingResult(gaze, per, homs, planes, aois, run), kp, 7)
+    merged = merge_planes(MappingResult(gaze, per, homs, planes, aois, run), kp)
     assert list(merged.gaze["reference"]) == ["keyframe_7", "keyframe_7", "", ""]
     pos = merged.per_reference["keyframe_7"]
     np.testing.assert_array_equal(pos[["x", "y"]].to_numpy(), [[30, 30], [140, 31], [101, 31], [-300, 30]])

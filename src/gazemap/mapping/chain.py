@@ -18,7 +18,7 @@ from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, f
 from ..video import VideoReader
 from .cache import digest, fingerprint_file
 from .engine import MapConfig, MappingResult, _assemble, finish
-from .keyframe import keyframe_planes
+from .keyframe import keyframe_aois
 
 __all__ = ["map_chain", "precompute", "chain_key"]
 
@@ -76,8 +76,7 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     if not f0 <= keyframe < f1:
         raise ConfigError(f"keyframe {keyframe} is outside the section {f0}..{f1 - 1}")
     t_start = time.perf_counter()
-    kp = keyframe_planes(recording, keyframe, raw_aois, config)
-    ref, aois = kp.key, kp.aois
+    ref, aois = keyframe_aois(recording, keyframe, raw_aois, config)
     tracker, cache, p = _tracker(recording, config, chain, cache_dir)
     cached_before = len(cache.pairs)
     t = time.perf_counter()

@@ -243,7 +243,7 @@ class _Job:
             if self.cancel is not None and self.cancel():
                 raise CancelledError("cancelled by the user")
             if index < start + count:
-                self._occlusion(index, gray, hs, scores)
+                self._occlusion(refs, index, gray, hs, scores)
 
         tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker)
         res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
@@ -269,21 +269,23 @@ class _Job:
         xy = self.rec.gaze.xy[idx]
         return xy.mean(axis=0) if np.isfinite(xy).all() else None
 
-    def _occlusion(self, index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None],
-                   scores: dict[str, list[tuple[NDArray[np.intp], Array]]]) -> None:
+    def _occlusion(self, refs: list[PreparedReference], index: int, gray: NDArray[np.uint8],
+                   hs: dict[str, Array | None], scores: dict[str, list[tuple[NDArray[np.intp], Array]]]
+                   ) -> None:
         idx = self._confident_samples(index)
+        if idx.size == 0:
+            return
         g = self.rec.gaze
-        for ref in self.prepared:
-            if ref.reference.name not in scores:
-                continue
-            h = hs.get(ref.reference.name)
-            if h is None or idx.size == 0:
+        for ref in refs:
+            name = ref.reference.name
+            h = hs.get(name)
+            if h is None:
                 continue
             on = inside(apply(h, self.gaze_und[idx]), ref.reference.size)
             if on.any():
-                s = patch_scores(gray, self.pyramids[ref.reference.name], h, self.rec.camera, self.p,
+                s = patch_scores(gray, self.pyramids[name], h, self.rec.camera, self.p,
                                  g.xy[idx[on]], self.cfg.occlusion)
-                scores[ref.reference.name].append((idx[on], s))
+                scores[name].append((idx[on], s))
 
 
 Frames = Iterator[tuple[int, NDArray[np.uint8]]]

@@ -3,9 +3,9 @@ ROIs a user clicked on the raw video.
 
 A keyframe shows a 3-D scene; one homography from it fits a single plane, and only near
 the keyframe's standpoint.  So each ROI is a plane of its own: a reference made of the
-keyframe restricted to the ROI and a margin around it (the picture's frame, the wall it
-hangs on), registered and tracked like any reference.  An ROI that lies inside another
-(a detail of a painting) shares that one's plane.  The planes' results are merged back
+keyframe restricted to the ROI and a thin margin (its own border), registered and
+tracked like any reference.  An ROI that lies inside another (a detail of a painting)
+shares that one's plane, as do ROIs that name the same plane.  The planes' results are merged back
 into one reference named ``keyframe_<N>``: a gaze sample takes the position of the plane
 whose region it falls on.
 """
@@ -13,6 +13,7 @@ whose region it falls on.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,43 +28,59 @@ from ..references import Reference, keyframe_reference
 from .aoi import AOI, whole_image_aoi
 from .engine import MapConfig, MappingResult, Progress, map_recording
 
-__all__ = ["KeyframePlanes", "keyframe_planes", "map_keyframe"]
+__all__ = ["KeyframePlanes", "keyframe_aois", "keyframe_planes", "map_keyframe", "merge_planes"]
 
 Array = NDArray[np.float64]
 
 
+@dataclass(frozen=True)
 class KeyframePlanes:
     """The keyframe, its ROIs (undistorted keyframe pixels) and the plane references."""
 
-    def __init__(self, key: Reference, aois: list[AOI], planes: list[Reference],
-                 plane_of: list[int], regions: list[Array], plane_names: list[str]):
-        self.key, self.aois, self.planes = key, aois, planes
-        self.plane_of = plane_of  # plane index of each AOI
-        self.regions = regions  # (K, 2) corners of each plane's region, keyframe pixels
-        self.plane_names = plane_names  # the plane's name, else its outermost AOI's
+    frame: int
+    key: Reference
+    aois: list[AOI]
+    planes: list[Reference]
+    plane_of: list[int]
+    """Plane index of each AOI."""
+    regions: list[Array]
+    """(K, 2) corners of each plane's region, keyframe pixels."""
+    plane_names: list[str]
+    """The plane's name where the AOIs give one, else its outermost AOI's."""
+
+    def plane_aois(self) -> list[AOI]:
+        """The AOIs on their planes' references."""
+        return [AOI(a.name, self.planes[k].name, a.corners)
+                for a, k in zip(self.aois, self.plane_of, strict=True)]
 
 
-def keyframe_planes(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
-                    config: MapConfig = MapConfig()) -> KeyframePlanes:
-    """The undistorted keyframe as the reference, the AOI corners clicked on the raw
-    keyframe undistorted into it, and the plane references: one per AOI that no other
-    holds, shared by the AOIs inside it; AOIs that name the same ``plane`` share one."""
+def keyframe_aois(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
+                  config: MapConfig = MapConfig()) -> tuple[Reference, list[AOI]]:
+    """The undistorted keyframe as the reference and the AOI corners clicked on the raw
+    keyframe undistorted into it (the whole keyframe as one AOI without any)."""
     p = rec.camera.undistorted_camera_matrix(config.balance)
     key = keyframe_reference(rec, frame, p)
-    assert key.mask is not None
-    raw = list(raw_aois or [])
     aois = []
-    for a in raw:
+    for a in raw_aois or []:
         corners = rec.camera.undistorted_from_raw(np.asarray(a["corners"], np.float64), p)
         if not np.isfinite(corners).all():
             raise ConfigError(f"AOI {a['name']!r} has corners outside the lens model's range")
         aois.append(AOI(a["name"], key.name, corners))
-    if not aois:  # the whole keyframe is one AOI, on one plane
-        whole = whole_image_aoi(key.name, *key.size)
-        return KeyframePlanes(key, [whole], [Reference(f"{key.name}.plane0", key.image, key.mask)],
-                              [0], [whole.corners], [key.name])
+    return key, aois or [whole_image_aoi(key.name, *key.size)]
+
+
+def keyframe_planes(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
+                    config: MapConfig = MapConfig()) -> KeyframePlanes:
+    """:func:`keyframe_aois` and the plane references: one per AOI that no other holds,
+    shared by the AOIs inside it; AOIs that name the same ``plane`` share one."""
+    key, aois = keyframe_aois(rec, frame, raw_aois, config)
+    assert key.mask is not None
+    if not raw_aois:  # the whole keyframe is one AOI, on one plane
+        return KeyframePlanes(frame, key, aois, [Reference(f"{key.name}.plane0", key.image, key.mask)],
+                              [0], [aois[0].corners], [key.name])
     tops = [_top(aois, i) for i in range(len(aois))]
-    labels = [raw[i].get("plane") or raw[t].get("plane") or aois[t].name for i, t in enumerate(tops)]
+    labels = [raw_aois[i].get("plane") or raw_aois[t].get("plane") or aois[t].name
+              for i, t in enumerate(tops)]
     order = list(dict.fromkeys(labels))
     planes, regions = [], []
     for k, label in enumerate(order):
@@ -77,7 +94,7 @@ def keyframe_planes(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] |
             raise ConfigError(f"plane {label!r} lies outside the undistorted keyframe")
         planes.append(Reference(f"{key.name}.plane{k}", key.image, mask))
         regions.append(np.vstack(grown))
-    return KeyframePlanes(key, aois, planes, [order.index(lab) for lab in labels], regions, order)
+    return KeyframePlanes(frame, key, aois, planes, [order.index(lab) for lab in labels], regions, order)
 
 
 def _top(aois: list[AOI], i: int) -> int:
@@ -113,14 +130,12 @@ def map_keyframe(
     """Map every gaze sample onto the undistorted keyframe ``frame`` and the ROIs clicked
     on it (``aois``: dicts with name and corners in raw scene pixels of that frame)."""
     kp = keyframe_planes(recording, frame, aois, config)
-    plane_aois = [AOI(a.name, kp.planes[k].name, a.corners) for a, k in zip(kp.aois, kp.plane_of,
-                                                                            strict=True)]
-    result = map_recording(recording, kp.planes, plane_aois, config=config, frames=frames,
+    result = map_recording(recording, kp.planes, kp.plane_aois(), config=config, frames=frames,
                            cache_dir=cache_dir, progress=progress, cancel=cancel)
-    return merge_planes(result, kp, frame)
+    return merge_planes(result, kp)
 
 
-def merge_planes(result: MappingResult, kp: KeyframePlanes, frame: int) -> MappingResult:
+def merge_planes(result: MappingResult, kp: KeyframePlanes) -> MappingResult:
     """One reference, the keyframe, from the results of its planes."""
     names = [p.name for p in kp.planes]
     key = kp.key.name
@@ -135,7 +150,7 @@ def merge_planes(result: MappingResult, kp: KeyframePlanes, frame: int) -> Mappi
     run = dict(result.run)
     located = homs["status"] != "lost"
     run.update({
-        "references": [key], "keyframe": frame,
+        "references": [key], "keyframe": kp.frame,
         "share_of_frames_located": {key: float(located.mean()) if len(homs) else 0.0},
         "planes": {kp.plane_names[k]: {"aois": [a.name for a, j in zip(kp.aois, kp.plane_of, strict=True)
                                                 if j == k],
