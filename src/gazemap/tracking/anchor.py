@@ -337,6 +337,8 @@ class AnchorTracker:
                 return REGISTERED, est.inliers
             if not weak:
                 return TRACKED, tracked
+            if self._align_in_place(ref, s, gray):
+                return TRACKED, len(s.raw)
             s.h = None
             s.since_search = cfg.search_max_interval  # search again at once
         if s.h is None and self._search_due(s):
@@ -455,6 +457,23 @@ class AnchorTracker:
         feats = Features(feats.points + [x0, y0], feats.descriptors)
         return self._register(ref, s, gray, feats)
 
+    def _align_in_place(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> bool:
+        """Where the tracked points run out and keypoints fail to re-register the reference
+        (a pale or far picture gives too few), align the reference itself to the frame from
+        where it was last followed, and follow it from this frame on: anchored to the
+        reference, not to earlier frames, so no error accumulates.  Only then: done at every
+        failed anchor frame it made the walk's retina less precise (median 0.062 -> 0.067 %)
+        than points followed from the last registration.  Only the corners' alignment counts:
+        the dense fallback, started from a frame-old estimate without keypoints to confirm
+        it, settled 2 % of the width off on a far, dark picture of the walk scene."""
+        h0 = s.h
+        if not self._refine(ref, s, gray, dense=False):
+            s.h = h0
+            return False
+        s.since_anchor = 0
+        s.origin, s.origin_gray = s.raw.copy(), gray
+        return True
+
     def _register(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                   feats: Features) -> Estimate:
         q, t = ref.index.match(feats, self.cfg.ratio)
@@ -521,12 +540,13 @@ class AnchorTracker:
         return False
 
     def _refine(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                levels: int = 2, blur: Array | None = None) -> bool:
+                levels: int = 2, blur: Array | None = None, dense: bool = True) -> bool:
         """Align the reference, warped into the frame by ``s.h``, to the frame with
         Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
         ``blur`` (px, a vector) smears the warped reference along a line first, as motion
         smears the frame.  On success ``s.h`` is re-estimated from the correspondences
-        and they become the tracked points."""
+        and they become the tracked points.  ``dense`` allows the dense fallback where the
+        corners do not pin the reference down."""
         assert s.h is not None
         raw = self._outline_raw(ref, s.h)
         ok = np.isfinite(raw).all(axis=1)
@@ -564,6 +584,8 @@ class AnchorTracker:
             return self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0)
         if self._align_corners(ref, s, warped, crop, inside, mx, my, x0, y0, levels):
             return True
+        if not dense:
+            return False
         # the corners do not pin the reference down (they slide along long straight edges):
         # align it densely and track corners seeded from the result
         if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
