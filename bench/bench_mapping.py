@@ -2,14 +2,16 @@
 and the thesis's chained method.
 
     python bench/bench_mapping.py [--scenes calm fast crowd walk] [--seed 1] [--out bench_out]
-                                  [--no-naive] [--no-chain]
+                                  [--no-naive] [--no-chain] [--keyframe-only | --speed-only]
+                                  [--repeats 3]
 
 Renders each scene once (1280x720, the scene's default length; kept in --out and
 reused).  Reference mode: maps it with every painting as a reference by gazemap and the
 naive peer.  Keyframe mode (the thesis's workflow): maps it onto the synthetic
 keyframe with its paintings as ROIs by gazemap and by ``--method chain``.  Scores all
 against the truth, then times the whole job (decode, track, map, write) with one
-reference for gazemap and the peer on the calm clip.  Prints Markdown tables.
+reference for gazemap and the peer on the calm clip, in turn, ``--repeats`` times, and
+reports the medians and their ratio.  Prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -116,21 +119,32 @@ def _table(rows: list[dict], what: str) -> None:
               + f" | {r['fps']:.1f} |")
 
 
-def speed(out: Path, seed: int) -> tuple[float, float]:
-    """Whole job with one reference: gazemap (map + write) and the naive peer."""
+def speed(out: Path, seed: int, repeats: int = 3) -> tuple[list[float], list[float]]:
+    """Whole job with one reference: gazemap (map + write) and the naive peer, timed in
+    turn ``repeats`` times (this shared machine's speed drifts within minutes)."""
     path = _recording(out, "calm", seed)
     rec = open_recording(path)
     truth = json.loads((path / "truth" / "scene.json").read_text())
     first = truth["dwells"][0]["target"]
     ref = load_reference(path / "references" / f"{first}.png")
-    with tempfile.TemporaryDirectory() as tmp:
+    ours, peer = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            write_result(map_recording(open_recording(path), [ref]), Path(tmp) / "o")
+            ours.append(rec.frame_count / (time.perf_counter() - t))
         t = time.perf_counter()
-        write_result(map_recording(open_recording(path), [ref]), Path(tmp) / "o")
-        ours = rec.frame_count / (time.perf_counter() - t)
-    t = time.perf_counter()
-    naive_map(rec, [ref])
-    peer = rec.frame_count / (time.perf_counter() - t)
+        naive_map(rec, [ref])
+        peer.append(rec.frame_count / (time.perf_counter() - t))
     return ours, peer
+
+
+def _speed_line(ours: list[float], peer: list[float]) -> str:
+    each = ", ".join(f"{o:.1f}/{p:.1f} ({o / p:.1f}x)" for o, p in zip(ours, peer, strict=True))
+    mo, mp = statistics.median(ours), statistics.median(peer)
+    return (f"Whole job, 1280x720, one reference, calm clip, median of {len(ours)} turns: gazemap "
+            f"{mo:.1f} frames/s, naive SIFT {mp:.1f} frames/s, ratio {mo / mp:.1f}x "
+            f"(each turn, gazemap/naive: {each})")
 
 
 def main() -> None:
@@ -143,7 +157,13 @@ def main() -> None:
     ap.add_argument("--no-keyframe", action="store_true", help="skip keyframe mode altogether")
     ap.add_argument("--keyframe-only", action="store_true",
                     help="only keyframe mode (gazemap beside the chain), no speed run")
+    ap.add_argument("--speed-only", action="store_true", help="only the whole-job speed run")
+    ap.add_argument("--repeats", type=int, default=3, help="turns of the speed run (median reported)")
     args = ap.parse_args()
+    if args.speed_only:
+        print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
+        print(_speed_line(*speed(args.out, args.seed, args.repeats)))
+        return
     rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive)
     kf_rows = [] if args.no_keyframe else keyframe_accuracy(args.scenes, args.out, args.seed,
                                                             not args.no_chain)
@@ -156,9 +176,7 @@ def main() -> None:
         _table(kf_rows, "ROIs")
     if args.keyframe_only:
         return
-    ours, peer = speed(args.out, args.seed)
-    print(f"\nWhole job, 1280x720, one reference, calm clip: gazemap {ours:.1f} frames/s, "
-          f"naive SIFT {peer:.1f} frames/s, ratio {ours / peer:.1f}x")
+    print("\n" + _speed_line(*speed(args.out, args.seed, args.repeats)))
 
 
 if __name__ == "__main__":
