@@ -70,27 +70,29 @@ def test_reference_pyramid_samples_where_asked():
         np.testing.assert_allclose(pyramid.sample(xy, scale), xy[:, 0], atol=0.05)
 
 
-def _weak_state_step(gray: np.ndarray, monkeypatch) -> tuple[tuple[int, int], _State, np.ndarray]:
-    """One step of a tracker that follows the texture (1.5, 1 px off, no tracked points
-    left) in ``gray``, where keypoint registration fails."""
+FOLLOWED_FRAME_FROM_REF = np.array([[0.4, 0.01, 400.0], [-0.004, 0.4, 200.0], [1e-5, 0.0, 1.0]])
+
+
+def _weak_state_step(gray: np.ndarray, monkeypatch) -> tuple[tuple[int, int], _State]:
+    """One step of a tracker that follows the texture at ``FOLLOWED_FRAME_FROM_REF``
+    (1.5, 1 px off, no tracked points left) in ``gray``, where keypoint registration fails."""
     ref = _texture(512)
-    frame_from_ref = np.array([[0.4, 0.01, 400.0], [-0.004, 0.4, 200.0], [1e-5, 0.0, 1.0]])
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("tex", ref), TrackerConfig())
     tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
     monkeypatch.setattr(tracker, "_anchor", lambda *a: Estimate(None, 0, 0, "too few matches"))
-    truth = np.linalg.inv(frame_from_ref)
+    truth = np.linalg.inv(FOLLOWED_FRAME_FROM_REF)
     state = _State(h=truth @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]), since_anchor=3)
     step = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
-    return step, state, frame_from_ref
+    return step, state
 
 
 def test_followed_reference_is_aligned_to_itself_where_keypoints_fail(monkeypatch):
-    frame_from_ref = np.array([[0.4, 0.01, 400.0], [-0.004, 0.4, 200.0], [1e-5, 0.0, 1.0]])
+    frame_from_ref = FOLLOWED_FRAME_FROM_REF
     gray = _render(_texture(512), frame_from_ref, (1280, 720))
-    (status, count), state, _ = _weak_state_step(gray, monkeypatch)
+    (status, count), state = _weak_state_step(gray, monkeypatch)
     # without the alignment in place the reference is dropped and found again by a
     # whole-frame search (REGISTERED)
     assert status == TRACKED and count >= TrackerConfig().min_inliers
@@ -101,5 +103,5 @@ def test_followed_reference_is_aligned_to_itself_where_keypoints_fail(monkeypatc
 
 
 def test_reference_gone_from_view_is_not_aligned_in_place(monkeypatch):
-    (status, count), state, _ = _weak_state_step(np.full((720, 1280), 90, np.uint8), monkeypatch)
+    (status, count), state = _weak_state_step(np.full((720, 1280), 90, np.uint8), monkeypatch)
     assert (status, count) == (LOST, 0) and state.h is None
