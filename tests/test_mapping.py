@@ -13,6 +13,7 @@ from gazemap.errors import CancelledError, ConfigError
 from gazemap.mapping import AOI, keyframe_planes, map_keyframe, map_recording, read_result, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
+from gazemap.tracking.homography import apply
 
 GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "reference", "ref_x",
                 "ref_y", "confidence"]
@@ -337,3 +338,44 @@ def test_results_do_not_depend_on_what_ran_before(small):
     m.train()
     again = map_recording(rec, refs, frames=(0, 45))
     pd.testing.assert_frame_equal(first.gaze, again.gaze)
+
+
+def _h(table: pd.DataFrame, frame: int) -> np.ndarray:
+    return table.loc[table["frame"] == frame, [f"h{i}{j}" for i in range(3) for j in range(3)]] \
+        .to_numpy().reshape(3, 3)
+
+
+def test_a_followed_reference_is_handed_over_to_the_next_chunk(small, monkeypatch):
+    """Chunks of 30 frames; every chunk but the first is kept from searching, so it finds
+    nothing itself (all lost without the hand-over): references followed to the end of
+    the first chunk are followed on through the next, where the normal run has them."""
+    from gazemap.mapping.engine import MapConfig
+    from gazemap.tracking.anchor import AnchorTracker
+    from gazemap.tracking.config import TrackerConfig
+
+    rec, refs = open_recording(small), _refs(small)
+    cfg = MapConfig(tracker=TrackerConfig(chunk_frames=30))
+    normal = map_recording(rec, refs, config=cfg)
+    run_chunk = AnchorTracker.run_chunk
+
+    def no_search_after_the_first_chunk(self, frames, start, count, *args, **kw):
+        if start > 0:
+            self._search_due = lambda s: False
+        return run_chunk(self, frames, start, count, *args, **kw)
+
+    monkeypatch.setattr(AnchorTracker, "run_chunk", no_search_after_the_first_chunk)
+    handed = map_recording(rec, refs, config=cfg)
+    followed = 0
+    for r in refs:
+        a, b = normal.homographies[r.name], handed.homographies[r.name]
+        located = (a["status"] != "lost").to_numpy()
+        if not located[29]:
+            assert (b["status"].iloc[30:60] == "lost").all()
+            continue
+        assert b["status"].iloc[30] == "tracked"
+        centre = np.array([[r.size[0] / 2, r.size[1] / 2]])
+        for f in np.nonzero(located[30:60] & (b["status"].iloc[30:60] != "lost").to_numpy())[0] + 30:
+            frame_xy = apply(np.linalg.inv(_h(a, f)), centre)
+            assert np.linalg.norm(apply(_h(b, f), frame_xy) - centre) < 0.01 * r.size[0]
+            followed += 1
+    assert followed >= 10

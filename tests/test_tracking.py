@@ -105,3 +105,23 @@ def test_followed_reference_is_aligned_to_itself_where_keypoints_fail(monkeypatc
 def test_reference_gone_from_view_is_not_aligned_in_place(monkeypatch):
     (status, count), state = _weak_state_step(np.full((720, 1280), 90, np.uint8), monkeypatch)
     assert (status, count) == (LOST, 0) and state.h is None
+
+
+def test_follow_on_follows_a_moving_reference_until_it_is_gone():
+    """A texture moving 3 px per frame across 14 frames (past one anchor interval), then a
+    frame without it: followed in every textured frame after the first, at its true
+    pose, and not beyond."""
+    ref = _texture(512)
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("tex", ref), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    poses = [FOLLOWED_FRAME_FROM_REF + np.array([[0, 0, 3.0 * i], [0, 0, -1.0 * i], [0, 0, 0]])
+             for i in range(14)]
+    frames = [(i, _render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]
+    frames.append((14, np.full((720, 1280), 90, np.uint8)))
+    followed = tracker.follow_on(prepared, np.linalg.inv(poses[0]), frames)
+    assert len(followed) == 13
+    q = np.array([[256.0, 256.0], [100.0, 400.0]])
+    for (h, count), pose in zip(followed, poses[1:], strict=True):
+        assert count >= TrackerConfig().min_tracked
+        assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px

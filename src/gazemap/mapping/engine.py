@@ -29,6 +29,7 @@ from ..references import Reference
 from ..tracking.anchor import (
     LOST,
     REGISTERED,
+    TRACKED,
     AnchorTracker,
     ChunkResult,
     PreparedReference,
@@ -227,9 +228,34 @@ class _Job:
                 done += b - a
                 if self.progress is not None:
                     self.progress(done, c_stop - c_start)
+            for b in range((first + 1) * size, c_stop, size):
+                self._hand_over(reader, b, c_start, min(b + size, c_stop), hs, st, inl, occl)
         sl = slice(f0 - c_start, f1 - c_start)
         return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
                 {n: inl[n][sl] for n in names}, occl, (cached, from_cache))
+
+    def _hand_over(self, reader: VideoReader, b: int, c_start: int, stop: int,
+                   hs: dict[str, Array], st: dict[str, NDArray[np.int8]],
+                   inl: dict[str, NDArray[np.int32]], occl: dict[str, Array]) -> None:
+        """Follow each reference located in the last frame before the chunk boundary ``b``
+        into the frames of the chunk where its fresh search missed it (before ``stop``).
+        Chunks stay independent (and cached) as they are; this joins them after."""
+        for ref in self.prepared:
+            n = ref.reference.name
+            k = b - c_start
+            if st[n][k - 1] == LOST or st[n][k] != LOST:
+                continue
+            located = np.nonzero(st[n][k:stop - c_start])[0]
+            end = b + (int(located[0]) if located.size else stop - b)
+            frames = list(reader.frames(b - 1, end))
+            tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker)
+            followed = tracker.follow_on(ref, hs[n][k - 1], frames)
+            scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: []}
+            for j, (h, count) in enumerate(followed):
+                hs[n][k + j], st[n][k + j], inl[n][k + j] = h, TRACKED, count
+                self._occlusion([ref], b + j, frames[j + 1][1], {n: h}, scores)
+            for idx, val in scores[n]:
+                occl[n][idx] = val
 
     def _compute(self, refs: list[PreparedReference], frames: Iterator[tuple[int, NDArray[np.uint8]]],
                  start: int, count: int, ahead: int = 0) -> dict[str, dict[str, np.ndarray]]:

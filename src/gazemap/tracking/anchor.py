@@ -320,6 +320,37 @@ class AnchorTracker:
             filled.append(j)
         return filled
 
+    def follow_on(self, ref: PreparedReference, h: Array,
+                  frames: Iterable[tuple[int, NDArray[np.uint8]]]) -> list[tuple[Array, int]]:
+        """Follow a reference located by ``h`` in the first of ``frames`` into the next
+        ones, as a chunk follows it (tracked points; aligned to the reference itself
+        every ``anchor_interval`` frames and where tracking weakens); returns
+        ``(ref_from_undistorted, points)`` per following frame up to the first where
+        neither holds.  Hands a reference over from one chunk to the next, whose fresh
+        search can miss a far or pale picture that was being followed."""
+        out: list[tuple[Array, int]] = []
+        s, prev = _State(h=h.copy()), None
+        for index, frame in frames:
+            gray = np.ascontiguousarray(frame)
+            if prev is None:
+                self._seed(ref, s, gray)
+                s.origin, s.origin_gray = s.raw.copy(), gray
+                prev = gray
+                continue
+            cv2.setRNGSeed(index)
+            count = self._track(s, prev, gray, ref) if len(s.raw) else 0
+            s.since_anchor += 1
+            if count < self.cfg.min_tracked or s.since_anchor >= self.cfg.anchor_interval:
+                if not self._align_in_place(ref, s, gray):
+                    if count < self.cfg.min_tracked:
+                        break
+                else:
+                    count = len(s.raw)
+            assert s.h is not None
+            out.append((s.h.copy(), count))
+            prev = gray
+        return out
+
     # ------------------------------------------------------------------ per frame
     def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
               prev: NDArray[np.uint8] | None, search: _Searches) -> tuple[int, int]:
