@@ -119,9 +119,10 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone():
              for i in range(14)]
     frames = [(i, _render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]
     frames.append((14, np.full((720, 1280), 90, np.uint8)))
-    followed = tracker.follow_on(prepared, np.linalg.inv(poses[0]), frames)
-    assert len(followed) == 13
+    followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), iter(frames)))
+    assert [f[0] for f in followed] == list(range(1, 14))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
-    for (h, count), pose in zip(followed, poses[1:], strict=True):
+    for (_, gray, h, count), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):
+        assert gray is frame
         assert count >= TrackerConfig().min_tracked
         assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px

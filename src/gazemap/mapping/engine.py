@@ -247,13 +247,12 @@ class _Job:
                 continue
             located = np.nonzero(st[n][k:stop - c_start])[0]
             end = b + (int(located[0]) if located.size else stop - b)
-            frames = list(reader.frames(b - 1, end))
             tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker)
-            followed = tracker.follow_on(ref, hs[n][k - 1], frames)
             scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: []}
-            for j, (h, count) in enumerate(followed):
-                hs[n][k + j], st[n][k + j], inl[n][k + j] = h, TRACKED, count
-                self._occlusion([ref], b + j, frames[j + 1][1], {n: h}, scores)
+            for index, gray, h, count in tracker.follow_on(ref, hs[n][k - 1], reader.frames(b - 1, end)):
+                j = index - c_start
+                hs[n][j], st[n][j], inl[n][j] = h, TRACKED, count
+                self._occlusion([ref], index, gray, {n: h}, scores)
             for idx, val in scores[n]:
                 occl[n][idx] = val
 

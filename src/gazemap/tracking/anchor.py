@@ -26,7 +26,7 @@ detected on the raw frame and their coordinates undistorted (no frame is remappe
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 import cv2
@@ -320,15 +320,15 @@ class AnchorTracker:
             filled.append(j)
         return filled
 
-    def follow_on(self, ref: PreparedReference, h: Array,
-                  frames: Iterable[tuple[int, NDArray[np.uint8]]]) -> list[tuple[Array, int]]:
+    def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
+                  ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int]]:
         """Follow a reference located by ``h`` in the first of ``frames`` into the next
         ones, as a chunk follows it (tracked points; aligned to the reference itself
-        every ``anchor_interval`` frames and where tracking weakens); returns
-        ``(ref_from_undistorted, points)`` per following frame up to the first where
-        neither holds.  Hands a reference over from one chunk to the next, whose fresh
-        search can miss a far or pale picture that was being followed."""
-        out: list[tuple[Array, int]] = []
+        every ``anchor_interval`` frames and where tracking weakens); yields ``(index,
+        frame, ref_from_undistorted, points)`` per following frame and stops at the first
+        where neither holds (reading no further frames).  Hands a reference over from
+        one chunk to the next, whose fresh search can miss a far or pale picture that
+        was being followed."""
         s, prev = _State(h=h.copy()), None
         for index, frame in frames:
             gray = np.ascontiguousarray(frame)
@@ -347,9 +347,8 @@ class AnchorTracker:
                 else:
                     count = len(s.raw)
             assert s.h is not None
-            out.append((s.h.copy(), count))
+            yield index, gray, s.h.copy(), count
             prev = gray
-        return out
 
     # ------------------------------------------------------------------ per frame
     def _step(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
