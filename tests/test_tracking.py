@@ -14,6 +14,7 @@ from gazemap.tracking.anchor import (
     TRACKED,
     AnchorTracker,
     MotionGate,
+    PreparedReference,
     _Searches,
     _State,
     prepare_reference,
@@ -73,13 +74,17 @@ def test_reference_pyramid_samples_where_asked():
 FOLLOWED_FRAME_FROM_REF = np.array([[0.4, 0.01, 400.0], [-0.004, 0.4, 200.0], [1e-5, 0.0, 1.0]])
 
 
+def _texture_tracker() -> tuple[AnchorTracker, PreparedReference]:
+    """A tracker of ``_texture(512)`` for an ideal 1280x720 camera, and the prepared texture."""
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("tex", _texture(512)), TrackerConfig())
+    return AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared]), prepared
+
+
 def _weak_state_step(gray: np.ndarray, monkeypatch) -> tuple[tuple[int, int], _State]:
     """One step of a tracker that follows the texture at ``FOLLOWED_FRAME_FROM_REF``
     (1.5, 1 px off, no tracked points left) in ``gray``, where keypoint registration fails."""
-    ref = _texture(512)
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("tex", ref), TrackerConfig())
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    tracker, prepared = _texture_tracker()
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
     monkeypatch.setattr(tracker, "_anchor", lambda *a: Estimate(None, 0, 0, "too few matches"))
@@ -112,9 +117,7 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone():
     frame without it: followed in every textured frame after the first, at its true
     pose, and not beyond."""
     ref = _texture(512)
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("tex", ref), TrackerConfig())
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    tracker, prepared = _texture_tracker()
     poses = [FOLLOWED_FRAME_FROM_REF + np.array([[0, 0, 3.0 * i], [0, 0, -1.0 * i], [0, 0, 0]])
              for i in range(14)]
     frames = [(i, _render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]

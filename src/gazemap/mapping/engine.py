@@ -240,9 +240,9 @@ class _Job:
         """Follow each reference located in the last frame before the chunk boundary ``b``
         into the frames of the chunk where its fresh search missed it (before ``stop``).
         Chunks stay independent (and cached) as they are; this joins them after."""
+        k = b - c_start
         for ref in self.prepared:
             n = ref.reference.name
-            k = b - c_start
             if st[n][k - 1] == LOST or st[n][k] != LOST:
                 continue
             located = np.nonzero(st[n][k:stop - c_start])[0]

@@ -340,12 +340,11 @@ class AnchorTracker:
             cv2.setRNGSeed(index)
             count = self._track(s, prev, gray, ref) if len(s.raw) else 0
             s.since_anchor += 1
-            if count < self.cfg.min_tracked or s.since_anchor >= self.cfg.anchor_interval:
-                if not self._align_in_place(ref, s, gray):
-                    if count < self.cfg.min_tracked:
-                        break
-                else:
-                    count = len(s.raw)
+            weak = count < self.cfg.min_tracked
+            if (weak or s.since_anchor >= self.cfg.anchor_interval) and self._align_in_place(ref, s, gray):
+                count = len(s.raw)
+            elif weak:
+                break
             assert s.h is not None
             yield index, gray, s.h.copy(), count
             prev = gray
