@@ -112,18 +112,37 @@ def test_reference_gone_from_view_is_not_aligned_in_place(monkeypatch):
     assert (status, count) == (LOST, 0) and state.h is None
 
 
-def test_follow_on_follows_a_moving_reference_until_it_is_gone():
+def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
     """A texture moving 3 px per frame across 14 frames (past one anchor interval), then a
     frame without it: followed in every textured frame after the first, at its true
-    pose, and not beyond."""
+    pose, aligned to the reference at the anchor interval and where tracking fails, and
+    no frame read past the one without it."""
     ref = _texture(512)
     tracker, prepared = _texture_tracker()
     poses = [FOLLOWED_FRAME_FROM_REF + np.array([[0, 0, 3.0 * i], [0, 0, -1.0 * i], [0, 0, 0]])
              for i in range(14)]
     frames = [(i, _render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]
-    frames.append((14, np.full((720, 1280), 90, np.uint8)))
-    followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), iter(frames)))
+    blank = np.full((720, 1280), 90, np.uint8)
+    frames += [(14, blank), (15, frames[13][1])]
+    read: list[int] = []
+
+    def reading():
+        for index, frame in frames:
+            read.append(index)
+            yield index, frame
+
+    aligned_at: list[int] = []
+    align = tracker._align_in_place
+
+    def spy(prepared_ref, state, gray):
+        aligned_at.append(next(i for i, f in frames if f is gray))
+        return align(prepared_ref, state, gray)
+
+    monkeypatch.setattr(tracker, "_align_in_place", spy)
+    followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), reading()))
     assert [f[0] for f in followed] == list(range(1, 14))
+    assert aligned_at == [TrackerConfig().anchor_interval, 14]
+    assert read == list(range(15))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     for (_, gray, h, count), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):
         assert gray is frame
