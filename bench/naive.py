@@ -18,7 +18,7 @@ from gazemap.video import VideoReader
 
 
 def _sift(gray: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray | None]:
-    kps, desc = cv2.SIFT_create(nfeatures=n).detectAndCompute(gray, None)
+    kps, desc = cv2.SIFT.create(nfeatures=n).detectAndCompute(gray, None)
     return np.array([k.pt for k in kps], np.float64).reshape(-1, 2), desc
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._io import atomic_file
-from .camera import CameraModel
+from .camera import CameraModel, Model
 from .errors import ConfigError, FormatError
 from .video import VideoReader, probe
 
@@ -149,7 +149,7 @@ def calibrate_video(video: str | Path, config: CalibrationConfig = CalibrationCo
     except cv2.error as exc:
         raise FormatError(f"calibration failed ({str(exc).strip().splitlines()[-1][:120]})", video) from None
     covered = set().union(*(v.cells(*size) for v in chosen))
-    model = "fisheye" if config.fisheye else "pinhole"
+    model: Model = "fisheye" if config.fisheye else "pinhole"
     camera = CameraModel(model, size[0], size[1], k, d)
     return Calibration(camera, rms, len(chosen), seen, len(covered) / GRID**2)
 

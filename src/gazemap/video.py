@@ -188,13 +188,14 @@ class VideoWriter:
     def __init__(self, path: str | Path, width: int, height: int, fps: float = 30.0,
                  codec: str = "libx264", crf: int = 20, preset: str = "veryfast"):
         self.path = Path(path)
-        self._container = av.open(str(self.path), "w")
-        self._stream = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
-        self._stream.width, self._stream.height = width, height
-        self._stream.pix_fmt = "yuv420p"
-        self._stream.time_base = Fraction(1, 90000)
+        self._container: Any = av.open(str(self.path), "w")
+        stream: Any = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
+        stream.width, stream.height = width, height
+        stream.pix_fmt = "yuv420p"
+        stream.time_base = Fraction(1, 90000)
         if codec == "libx264":
-            self._stream.options = {"crf": str(crf), "preset": preset}
+            stream.options = {"crf": str(crf), "preset": preset}
+        self._stream = stream
         self._fps = fps
         self._count = 0
 

@@ -88,8 +88,9 @@ def aoi_metrics(gaze: pd.DataFrame, fixations: pd.DataFrame | None, aois: list[t
     rows = []
     for name, ref in aois:
         v = visits(gaze, name, config)
-        fx = fixations[fixations["aoi"] == name] if fixations is not None else None
-        n_fix = len(fx) if fx is not None else 0
+        fx = (fixations[fixations["aoi"] == name] if fixations is not None
+              else pd.DataFrame({"onset": [], "duration": []}))
+        n_fix = len(fx)
         first = fx.iloc[0] if n_fix else None
         rows.append({
             "aoi": name, "reference": ref,
@@ -99,7 +100,7 @@ def aoi_metrics(gaze: pd.DataFrame, fixations: pd.DataFrame | None, aois: list[t
             "fixation_count": n_fix,
             "total_fixation_duration": float(fx["duration"].sum()) if n_fix else 0.0,
             "mean_fixation_duration": float(fx["duration"].mean()) if n_fix else np.nan,
-            "time_to_first_fixation": float(first["onset"] - t0) if first is not None else np.nan,
-            "first_fixation_duration": float(first["duration"]) if first is not None else np.nan,
+            "time_to_first_fixation": np.nan if first is None else float(first["onset"] - t0),
+            "first_fixation_duration": np.nan if first is None else float(first["duration"]),
         })
     return pd.DataFrame(rows, columns=METRIC_COLUMNS)

@@ -73,4 +73,4 @@ class ChunkCache:
         path = self.folder / f"chunk_{chunk:06d}.npz"
         with atomic_file(path) as tmp:
             with tmp.open("wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy 2 stubs take the first key as allow_pickle

@@ -274,7 +274,7 @@ def _gaze_truth(room: Room, camera: CameraModel, pos: Array, rot: Array, xy: Arr
     return pd.DataFrame({
         "aoi": names[idx], "aoi_x": u, "aoi_y": v,
         "ref_x": u * ref_w[idx] - 0.5, "ref_y": v * ref_h[idx] - 0.5,
-        "surface": [_surface_name(s) for s in surface], "hidden_aoi": names[hidden],
+        "surface": [_surface_name(int(s)) for s in surface], "hidden_aoi": names[hidden],
     })
 
 

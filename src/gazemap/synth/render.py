@@ -171,7 +171,7 @@ class Renderer:
         h, w = camera.height, camera.width
         ys, xs = np.mgrid[0:h, 0:w]
         rays = camera.rays_from_raw(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
-        self.valid = np.isfinite(rays).all(axis=1)
+        self.valid = np.asarray(np.isfinite(rays).all(axis=1), bool)
         self.rays = np.where(self.valid[:, None], rays, [0.0, 0.0, 1.0]).astype(np.float32)
         theta = np.arccos(np.clip(self.rays[:, 2], -1, 1))
         self.vignette = (1 - 0.35 * (theta / max(theta.max(), 1e-6)) ** 2).reshape(h, w, 1)

@@ -534,9 +534,10 @@ class AnchorTracker:
         keeps fixating the reference while the head turns) or as in the two later frames."""
         guesses = []
         g = self.gaze_history
-        if len(g) > step and g[-step - 1] is not None and g[-step] is not None:
+        before, after = (g[-step - 1], g[-step]) if len(g) > step else (None, None)
+        if before is not None and after is not None:
             shift = np.eye(3)
-            shift[:2, 2] = g[-step] - g[-step - 1]  # frame j -> frame j+1, by the gaze
+            shift[:2, 2] = after - before  # frame j -> frame j+1, by the gaze
             guesses.append(later[0] @ shift)
         extrapolated = _extrapolate(later)
         if extrapolated is not None:

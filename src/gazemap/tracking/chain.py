@@ -158,7 +158,8 @@ def enhance(gray: NDArray[np.uint8], cfg: ChainConfig, clahe: Any | None = None)
 # ------------------------------------------------------------------- 3.3.3 keypoints
 def _surf(cfg: ChainConfig) -> Any | None:
     try:
-        return cv2.xfeatures2d.SURF_create(cfg.surf_hessian)
+        xfeatures2d: Any = cv2.xfeatures2d  # contrib wheels only; SURF in nonfree builds only
+        return xfeatures2d.SURF_create(cfg.surf_hessian)
     except (AttributeError, cv2.error):
         return None
 
@@ -184,7 +185,7 @@ class _Detector:
     def __init__(self, cfg: ChainConfig, rect: tuple[int, int, int, int]):
         self.cfg, self.rect = cfg, rect
         self.name = feature_name(cfg)
-        self.det = _surf(cfg) if self.name == "SURF" else cv2.SIFT_create()
+        self.det: Any = _surf(cfg) if self.name == "SURF" else cv2.SIFT.create()
         self.matcher = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 5}, {"checks": 50})
 
     def features(self, img: NDArray[np.uint8]) -> _Features:
@@ -192,7 +193,7 @@ class _Detector:
         kp, desc = self.det.detectAndCompute(img, None)
         ckp, cdesc = self.det.detectAndCompute(np.ascontiguousarray(img[y: y + h, x: x + w]), None)
         full = np.array([k.pt for k in kp], np.float32).reshape(-1, 2)
-        crop = np.array([k.pt for k in ckp], np.float32).reshape(-1, 2) + np.float32([x, y])
+        crop = np.array([k.pt for k in ckp], np.float32).reshape(-1, 2) + np.array([x, y], np.float32)
         return _Features(full, desc, crop, cdesc)
 
     def pair(self, a: _Features, b: _Features) -> tuple[Array | None, int]:

@@ -41,7 +41,7 @@ def detect(gray: NDArray[np.uint8], n_features: int, mask: NDArray[np.uint8] | N
         size = (max(8, int(round(gray.shape[1] * scale))), max(8, int(round(gray.shape[0] * scale))))
         img = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
         m = None if mask is None else cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
-    sift = cv2.SIFT_create(nfeatures=n_features, contrastThreshold=contrast)
+    sift = cv2.SIFT.create(nfeatures=n_features, contrastThreshold=contrast)
     kps, desc = sift.detectAndCompute(img, m)
     if desc is None or not kps:
         return Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
@@ -90,7 +90,7 @@ def match(flann: cv2.FlannBasedMatcher, query: Features, n_train: int,
 def detect_orb(gray: NDArray[np.uint8], n_features: int,
                mask: NDArray[np.uint8] | None = None) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
     """ORB keypoints (N, 2) and binary descriptors (N, 32): a fast whole-frame search."""
-    orb = cv2.ORB_create(nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=10)
+    orb = cv2.ORB.create(nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=10)
     kps, desc = orb.detectAndCompute(gray, mask)
     if desc is None or not kps:
         return np.zeros((0, 2)), np.zeros((0, 32), np.uint8)

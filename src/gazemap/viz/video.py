@@ -65,7 +65,7 @@ def project_to_raw(ref_pts: Array, ref_from_und: Array, camera: CameraModel, p: 
 
 def _polyline(img: Image, pts: Array, colour: tuple[int, int, int], thickness: int) -> None:
     """Draw the finite runs of ``pts`` as open polylines."""
-    ok = np.isfinite(pts).all(axis=1)
+    ok = np.asarray(np.isfinite(pts).all(axis=1), bool)
     run: list[Array] = []
     for p, good in zip(pts, ok, strict=True):
         if good:
