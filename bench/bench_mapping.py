@@ -2,8 +2,8 @@
 and the thesis's chained method.
 
     python bench/bench_mapping.py [--scenes calm fast crowd walk] [--seed 1] [--out bench_out]
-                                  [--no-naive] [--no-chain] [--keyframe-only | --speed-only]
-                                  [--repeats 3]
+                                  [--no-naive] [--no-chain] [--no-keyframe]
+                                  [--keyframe-only | --speed-only | --no-speed] [--repeats 3]
 
 Renders each scene once (1280x720, the scene's default length; kept in --out and
 reused).  Reference mode: maps it with every painting as a reference by gazemap and the
@@ -158,6 +158,8 @@ def main() -> None:
     ap.add_argument("--keyframe-only", action="store_true",
                     help="only keyframe mode (gazemap beside the chain), no speed run")
     ap.add_argument("--speed-only", action="store_true", help="only the whole-job speed run")
+    ap.add_argument("--no-speed", action="store_true",
+                    help="skip the whole-job speed run (accuracy on other seeds, held aside)")
     ap.add_argument("--repeats", type=int, default=3, help="turns of the speed run (median reported)")
     args = ap.parse_args()
     if args.speed_only:
@@ -174,7 +176,7 @@ def main() -> None:
     if kf_rows:
         print("\nKeyframe mode (the synthetic keyframe, its paintings as ROIs):\n")
         _table(kf_rows, "ROIs")
-    if args.keyframe_only:
+    if args.keyframe_only or args.no_speed:
         return
     print("\n" + _speed_line(*speed(args.out, args.seed, args.repeats)))
 
