@@ -66,7 +66,14 @@ def test_outputs_and_round_trip(tmp_path, mapped):
         assert [c for c in hom.columns[4:]] == [f"h{i}{j}" for i in range(3) for j in range(3)]
     run = json.loads((out / "run.json").read_text())
     assert sum(run["status_counts"].values()) == len(result.gaze)
-    assert "timings" in run and "config" in run and run["method"] == "anchor"
+    assert "config" in run and run["method"] == "anchor"
+    stages = run["timings"]
+    assert set(stages) == {"reference_features_s", "decode_s", "registration_s", "mapping_s",
+                           "total_s", "write_s"}
+    assert all(v > 0 for v in stages.values())
+    parts = sum(stages[k] for k in ("reference_features_s", "decode_s", "registration_s", "mapping_s"))
+    assert parts == pytest.approx(stages["total_s"], rel=0.05)
+    assert "write_s" not in result.run["timings"]  # the result itself is left as it was
     assert not list(tmp_path.glob(".*part"))
     again = read_result(out)
     pd.testing.assert_frame_equal(again.gaze, result.gaze, check_dtype=False, atol=1e-6)

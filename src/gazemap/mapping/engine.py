@@ -123,7 +123,8 @@ def map_recording(
     job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
     t = time.perf_counter()
     hs, status, inliers, occl, cached = job.run(f0, f1)
-    timings["registration_s"] = time.perf_counter() - t
+    timings["decode_s"] = job.decode_s
+    timings["registration_s"] = time.perf_counter() - t - job.decode_s
     t = time.perf_counter()
     result = _assemble(recording, references, aois, config, (f0, f1), job.gaze_und, hs, status,
                        inliers, occl)
@@ -163,6 +164,7 @@ class _Job:
                  cancel: Callable[[], bool] | None):
         self.rec, self.prepared, self.p, self.cfg = rec, prepared, p, config
         self.progress, self.cancel = progress, cancel
+        self.decode_s = 0.0  # time spent waiting for decoded frames
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
@@ -205,7 +207,7 @@ class _Job:
                 missing = [r for r in self.prepared if data[r.reference.name] is None]
                 if missing:
                     if gen is None or next_index != a:
-                        gen, kept = reader.frames(a, self.rec.frame_count), []
+                        gen, kept = self._timed(reader.frames(a, self.rec.frame_count)), []
                     extra = min(ahead, self.rec.frame_count - b)
                     tail: list[tuple[int, NDArray[np.uint8]]] = []
                     frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
@@ -249,12 +251,23 @@ class _Job:
             end = b + (int(located[0]) if located.size else stop - b)
             tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker)
             scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: []}
-            for index, gray, h, count in tracker.follow_on(ref, hs[n][k - 1], reader.frames(b - 1, end)):
+            frames = self._timed(reader.frames(b - 1, end))
+            for index, gray, h, count in tracker.follow_on(ref, hs[n][k - 1], frames):
                 j = index - c_start
                 hs[n][j], st[n][j], inl[n][j] = h, TRACKED, count
                 self._occlusion([ref], index, gray, {n: h}, scores)
             for idx, val in scores[n]:
                 occl[n][idx] = val
+
+    def _timed(self, frames: Frames) -> Frames:
+        """``frames``, adding the time spent decoding them to ``decode_s``."""
+        while True:
+            t = time.perf_counter()
+            item = next(frames, None)
+            self.decode_s += time.perf_counter() - t
+            if item is None:
+                return
+            yield item
 
     def _compute(self, refs: list[PreparedReference], frames: Iterator[tuple[int, NDArray[np.uint8]]],
                  start: int, count: int, ahead: int = 0) -> dict[str, dict[str, np.ndarray]]:

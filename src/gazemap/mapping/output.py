@@ -20,6 +20,7 @@ The folder is written under a temporary name and renamed when complete.
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import cv2
@@ -40,6 +41,7 @@ GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "refere
 
 def write_result(result: MappingResult, out: Path) -> Path:
     out = Path(out)
+    t = time.perf_counter()
     with atomic_dir(out) as tmp:
         result.gaze.to_csv(tmp / "gaze.csv", index=False, float_format="%.6f")
         if result.scene_gaze is not None:
@@ -57,7 +59,9 @@ def write_result(result: MappingResult, out: Path) -> Path:
         aois = {"aois": [{"name": a.name, "reference": a.reference,
                           "corners": a.corners.round(4).tolist()} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
-        (tmp / "run.json").write_text(json.dumps(result.run, indent=2, default=str) + "\n")
+        run = {**result.run, "timings": {**result.run.get("timings", {}),
+                                         "write_s": time.perf_counter() - t}}
+        (tmp / "run.json").write_text(json.dumps(run, indent=2, default=str) + "\n")
     return out
 
 
