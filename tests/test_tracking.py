@@ -63,6 +63,25 @@ def test_refinement_is_unbiased_at_every_pyramid_level(scale):
     assert err[1].max() < 0.5
 
 
+
+@pytest.mark.parametrize("scale", [0.8, 0.4])
+def test_dense_alignment_is_unbiased(scale):
+    """The dense (ECC) alignment, used for smeared frames and where corners slide along
+    edges: its correspondences sit on whole crop pixels, so their reference coordinates
+    are read where their frame positions are (a grid at fractional positions read the
+    maps one pixel early: up to 2.5 reference px off at scale 0.4)."""
+    ref = _texture(512)
+    frame_from_ref = np.array([[scale, 0.02 * scale, 300.0], [-0.01 * scale, scale, 150.0],
+                               [2e-5, 1e-5, 1.0]])
+    tracker, prepared = _texture_tracker()
+    gray = _render(ref, frame_from_ref, (1280, 720))
+    truth = np.linalg.inv(frame_from_ref)
+    state = _State(h=truth @ np.array([[1, 0, 0.6], [0, 1, -0.4], [0, 0, 1.0]]))
+    assert tracker._refine(prepared, state, gray, levels=3, blur=np.zeros(2))  # ECC only
+    q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
+    err = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1)
+    assert err.max() < 0.1 / scale  # within a tenth of a frame pixel
+
 def test_reference_pyramid_samples_where_asked():
     ramp = np.tile(np.arange(256, dtype=np.float32), (64, 1)).astype(np.uint8)
     pyramid = ReferencePyramid(ramp)

@@ -685,7 +685,7 @@ class AnchorTracker:
         if cc < self.cfg.blur_min_correlation:
             return False
         hh, ww = warped.shape
-        gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12), np.linspace(0, hh - 1, 12))
+        gx, gy = np.meshgrid(np.round(np.linspace(0, ww - 1, 12)), np.round(np.linspace(0, hh - 1, 12)))
         tpl = np.column_stack([gx.ravel(), gy.ravel()])
         keep = inside[tpl[:, 1].astype(int), tpl[:, 0].astype(int)] > 0
         tpl = tpl[keep]
