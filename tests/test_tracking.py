@@ -63,7 +63,6 @@ def test_refinement_is_unbiased_at_every_pyramid_level(scale):
     assert err[1].max() < 0.5
 
 
-
 @pytest.mark.parametrize("scale", [0.8, 0.4])
 def test_dense_alignment_is_unbiased(scale):
     """The dense (ECC) alignment, used for smeared frames and where corners slide along

@@ -120,8 +120,8 @@ def map_recording(
     p = recording.camera.undistorted_camera_matrix(config.balance)
     prepared = [prepare_reference(r, config.tracker) for r in references]
     timings["reference_features_s"] = time.perf_counter() - t_start
-    job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
     t = time.perf_counter()
+    job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
     hs, status, inliers, occl, cached = job.run(f0, f1)
     timings["decode_s"] = job.decode_s
     timings["registration_s"] = time.perf_counter() - t - job.decode_s

@@ -685,15 +685,15 @@ class AnchorTracker:
         if cc < self.cfg.blur_min_correlation:
             return False
         hh, ww = warped.shape
-        gx, gy = np.meshgrid(np.round(np.linspace(0, ww - 1, 12)), np.round(np.linspace(0, hh - 1, 12)))
-        tpl = np.column_stack([gx.ravel(), gy.ravel()])
-        keep = inside[tpl[:, 1].astype(int), tpl[:, 0].astype(int)] > 0
-        tpl = tpl[keep]
-        if len(tpl) < self.cfg.min_inliers:
+        # on whole crop pixels, where the maps give each point's reference coordinates
+        gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12).round().astype(int),
+                             np.linspace(0, hh - 1, 12).round().astype(int))
+        keep = inside[gy, gx].ravel() > 0
+        cx, cy = gx.ravel()[keep], gy.ravel()[keep]
+        if len(cx) < self.cfg.min_inliers:
             return False
-        frame_xy = apply(warp.astype(np.float64), tpl) + [x0, y0]
-        ref_xy = np.column_stack([mx[tpl[:, 1].astype(int), tpl[:, 0].astype(int)],
-                                  my[tpl[:, 1].astype(int), tpl[:, 0].astype(int)]])
+        frame_xy = apply(warp.astype(np.float64), np.column_stack([cx, cy])) + [x0, y0]
+        ref_xy = np.column_stack([mx[cy, cx], my[cy, cx]])
         return self._adopt(ref, s, frame_xy, ref_xy)
 
     def _ref_maps(self, h: Array, x0: int, y0: int, x1: int, y1: int,
