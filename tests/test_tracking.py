@@ -41,11 +41,15 @@ def _render(ref: np.ndarray, frame_from_ref: np.ndarray, size: tuple[int, int]) 
     return cv2.resize(big, size, interpolation=cv2.INTER_AREA)
 
 
+def _slanted(scale: float) -> np.ndarray:
+    """``frame_from_ref`` of the texture at ``scale``, slightly rotated and slanted."""
+    return np.array([[scale, 0.02 * scale, 300.0], [-0.01 * scale, scale, 150.0], [2e-5, 1e-5, 1.0]])
+
+
 @pytest.mark.parametrize("scale", [0.8, 0.4, 0.22])  # pyramid levels 0, 1 and 2
 def test_refinement_is_unbiased_at_every_pyramid_level(scale):
     ref = _texture(512)
-    frame_from_ref = np.array([[scale, 0.02 * scale, 300.0], [-0.01 * scale, scale, 150.0],
-                               [2e-5, 1e-5, 1.0]])
+    frame_from_ref = _slanted(scale)
     camera = CameraModel.ideal(1280, 720)
     p = camera.undistorted_camera_matrix(1.0)
     gray = _render(ref, frame_from_ref, (1280, 720))
@@ -70,8 +74,7 @@ def test_dense_alignment_is_unbiased(scale):
     are read where their frame positions are (a grid at fractional positions read the
     maps one pixel early: up to 2.5 reference px off at scale 0.4)."""
     ref = _texture(512)
-    frame_from_ref = np.array([[scale, 0.02 * scale, 300.0], [-0.01 * scale, scale, 150.0],
-                               [2e-5, 1e-5, 1.0]])
+    frame_from_ref = _slanted(scale)
     tracker, prepared = _texture_tracker()
     gray = _render(ref, frame_from_ref, (1280, 720))
     truth = np.linalg.inv(frame_from_ref)

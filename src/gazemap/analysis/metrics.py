@@ -86,10 +86,10 @@ def aoi_metrics(gaze: pd.DataFrame, fixations: pd.DataFrame | None, aois: list[t
     """One row per AOI (``aois`` as (name, reference) pairs); columns :data:`METRIC_COLUMNS`."""
     t0, length = _section(gaze, section_start)
     rows = []
+    none = pd.DataFrame({"onset": [], "duration": []})  # no fixations given
     for name, ref in aois:
         v = visits(gaze, name, config)
-        fx = (fixations[fixations["aoi"] == name] if fixations is not None
-              else pd.DataFrame({"onset": [], "duration": []}))
+        fx = fixations[fixations["aoi"] == name] if fixations is not None else none
         n_fix = len(fx)
         first = fx.iloc[0] if n_fix else None
         rows.append({
