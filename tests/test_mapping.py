@@ -140,6 +140,8 @@ def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
     both = conf & (pred != "") & (pred == t_aoi)
     du = np.abs(res.gaze["aoi_x"][both] - truth["aoi_x"][both].astype(float))
     assert np.median(du) < 0.01
+    # a keyframe holds the video's noise and vignetting: no dense polish against it
+    assert res.run["config"]["tracker"]["polish"] is False
 
 
 def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):

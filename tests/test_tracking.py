@@ -84,6 +84,55 @@ def test_dense_alignment_is_unbiased(scale):
     err = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1)
     assert err.max() < 0.1 / scale  # within a tenth of a frame pixel
 
+def _smooth_texture(size: int, seed: int = 5) -> np.ndarray:
+    """A dark, smooth, low-contrast picture (few and weak corners), like the retina."""
+    rng = np.random.default_rng(seed)
+    n = cv2.GaussianBlur(rng.uniform(0, 255, (size, size)).astype(np.float32), (0, 0), 10.0)
+    return np.clip(60 + 12 * (n - n.mean()) / n.std(), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("scale", [0.5, 0.3])
+@pytest.mark.parametrize("noise_seed", [1, 2, 3])
+def test_registration_is_polished_densely(scale, noise_seed):
+    """A registration's corner alignment is followed by a dense one, and the tracked points
+    are seeded from it: on a smooth picture under sensor noise the corners alone leave
+    0.036-0.069 frame px, the dense polish 0.013-0.023."""
+    ref = _smooth_texture(512)
+    frame_from_ref = _slanted(scale)
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("smooth", ref), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    clean = _render(ref, frame_from_ref, (1280, 720)).astype(np.float32)
+    noise = np.random.default_rng(noise_seed).normal(0, 2.0, clean.shape)
+    gray = np.clip(clean + noise, 0, 255).astype(np.uint8)
+    state = _State(h=np.linalg.inv(frame_from_ref) @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]))
+    assert tracker._refine(prepared, state, gray, polish=True)
+    q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
+    err_frame_px = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1) * scale
+    assert err_frame_px.max() < 0.03
+    # the tracked points carry the polished homography's reference coordinates
+    assert len(state.raw) >= TrackerConfig().min_tracked
+    np.testing.assert_allclose(apply(state.h, state.raw.reshape(-1, 2).astype(np.float64)), state.ref,
+                               atol=1e-3)
+
+
+def test_points_seeded_on_something_in_front_are_dropped():
+    """After the dense polish the tracked points are seeded on the frame; those on a small
+    occluder (too small to spoil the dense alignment) are dropped, as the warped reference
+    does not confirm them (6 of 160 lie on it without the check)."""
+    tracker, prepared = _texture_tracker()
+    frame_from_ref = _slanted(0.5)
+    gray = _render(_texture(512), frame_from_ref, (1280, 720))
+    noise = np.random.default_rng(7).uniform(0, 255, (40, 30)).astype(np.float32)
+    blob = cv2.GaussianBlur(noise, (0, 0), 1.5)
+    gray[200:240, 380:410] = np.clip((blob - blob.mean()) * 3 + 120, 0, 255).astype(np.uint8)
+    state = _State(h=np.linalg.inv(frame_from_ref) @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]))
+    assert tracker._refine(prepared, state, gray, polish=True)
+    x, y = state.raw.reshape(-1, 2).T
+    assert len(x) >= 100
+    assert not np.any((x >= 378) & (x < 412) & (y >= 198) & (y < 242))
+
+
 def test_reference_pyramid_samples_where_asked():
     ramp = np.tile(np.arange(256, dtype=np.float32), (64, 1)).astype(np.uint8)
     pyramid = ReferencePyramid(ramp)

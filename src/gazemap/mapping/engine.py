@@ -60,6 +60,11 @@ class MapConfig:
     """Samples below this confidence are reported, not mapped (0..1)."""
     balance: float = 1.0
     """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
+    keyframe_polish: bool = False
+    """Keyframe mode: polish registrations densely (``TrackerConfig.polish``).  Off: against
+    a keyframe (noise, compression and vignetting of the video in it) it made the calm and
+    fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
+    0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
     keyframe_margin: float = 0.04
     """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
     side, for the ROI's own border (the edge of a picture against its frame) (share).
@@ -175,7 +180,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v7", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v8", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict())
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
                                                                        r.reference.mask))

@@ -10,8 +10,9 @@ Per reference and frame:
    their fixed reference coordinates give ``ref_from_frame`` by MAGSAC.
 2. **Anchor.** Every ``anchor_interval`` frames, and whenever tracking weakens, the
    frame is registered afresh against the reference's own features (RootSIFT, FLANN,
-   ratio test, MAGSAC) in the region where the reference is expected; new corners are
-   seeded from that registration.
+   ratio test, MAGSAC) in the region where the reference is expected, then aligned to
+   the warped reference itself (its corners by Lucas-Kanade, then densely by ECC); new
+   corners are seeded from that registration.
 3. **Search.** A reference that is not located is searched for in the whole frame with
    ORB, and around the gaze point with SIFT, so one that leaves view and comes back is
    found again.  A search is repeated only when the view has moved since the last one
@@ -522,7 +523,7 @@ class AnchorTracker:
             est = self._validated(est, ref)
         if est:
             s.h, s.since_anchor = est.h, 0
-            if not self._refine(ref, s, gray):
+            if not self._refine(ref, s, gray, polish=self.cfg.polish):
                 self._seed(ref, s, gray)
             s.origin, s.origin_gray = s.raw.copy(), gray
         return est
@@ -570,35 +571,20 @@ class AnchorTracker:
         return False
 
     def _refine(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                levels: int = 2, blur: Array | None = None, dense: bool = True) -> bool:
+                levels: int = 2, blur: Array | None = None, dense: bool = True,
+                polish: bool = False, dense_only: bool = False) -> bool:
         """Align the reference, warped into the frame by ``s.h``, to the frame with
         Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
         ``blur`` (px, a vector) smears the warped reference along a line first, as motion
         smears the frame.  On success ``s.h`` is re-estimated from the correspondences
         and they become the tracked points.  ``dense`` allows the dense fallback where the
-        corners do not pin the reference down."""
+        corners do not pin the reference down; ``polish`` follows a corner alignment with a
+        dense one (:meth:`_polish`); ``dense_only`` aligns densely at once."""
         assert s.h is not None
-        raw = self._outline_raw(ref, s.h)
-        ok = np.isfinite(raw).all(axis=1)
-        if ok.sum() < 3:
+        view = self._warp_reference(ref, s.h)
+        if view is None:
             return False
-        x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)
-        if x1 - x0 < 24 or y1 - y0 < 24:
-            return False
-        mx, my = self._ref_maps(s.h, x0, y0, x1, y1)
-        step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
-        level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
-                            len(ref.pyramid) - 1))
-        f = 2.0**level  # pyrDown keeps every other pixel: level pixel i is pixel i * f
-        warped = cv2.remap(ref.pyramid[level], (mx / f).astype(np.float32), (my / f).astype(np.float32),
-                           cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        w, h = ref.reference.size
-        inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < h - 2)).astype(np.uint8) * 255
-        if ref.reference.mask is not None:  # a keyframe's plane: only its own region
-            outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
-            inside[outside] = 0
-        inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
+        (x0, y0, x1, y1), warped, inside, mx, my = view
         crop = gray[y0:y1, x0:x1]
         if np.count_nonzero(inside) < 400:
             return False
@@ -610,9 +596,11 @@ class AnchorTracker:
             if np.count_nonzero(inside) < 400:
                 return False
         warped = _match_levels(warped, crop, sel)
-        if blur is not None:
+        if blur is not None or dense_only:
             return self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0)
         if self._align_corners(ref, s, warped, crop, inside, mx, my, x0, y0, levels):
+            if polish:
+                self._polish(ref, s, gray)
             return True
         if not dense:
             return False
@@ -622,6 +610,72 @@ class AnchorTracker:
             return False
         self._seed(ref, s, gray)
         return True
+
+    def _warp_reference(self, ref: PreparedReference, h: Array) -> tuple[
+            tuple[int, int, int, int], NDArray[np.uint8], NDArray[np.uint8],
+            NDArray[np.float32], NDArray[np.float32]] | None:
+        """The reference warped into the frame by ``h``, over the crop around its outline:
+        crop box (x0, y0, x1, y1), warped image, mask of where it holds the reference, and
+        the reference coordinates of every crop pixel (None where too little is in view)."""
+        raw = self._outline_raw(ref, h)
+        ok = np.isfinite(raw).all(axis=1)
+        if ok.sum() < 3:
+            return None
+        x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)
+        if x1 - x0 < 24 or y1 - y0 < 24:
+            return None
+        mx, my = self._ref_maps(h, x0, y0, x1, y1)
+        step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
+        level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
+                            len(ref.pyramid) - 1))
+        f = 2.0**level  # pyrDown keeps every other pixel: level pixel i is pixel i * f
+        warped = cv2.remap(ref.pyramid[level], (mx / f).astype(np.float32), (my / f).astype(np.float32),
+                           cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        w, hh = ref.reference.size
+        inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < hh - 2)).astype(np.uint8) * 255
+        if ref.reference.mask is not None:  # a keyframe's plane: only its own region
+            outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
+            inside[outside] = 0
+        inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
+        return (x0, y0, x1, y1), warped, inside, mx, my
+
+    def _polish(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Align the reference densely from where its corners put it, and seed the tracked
+        points afresh from that (those the warped reference confirms); left as it was
+        where the dense alignment fails.  Every pixel's intensity pins a picture down
+        better than its corners do: registered frames of the walk scene 0.019-0.039
+        instead of 0.029-0.085 % of the width off, the smooth, dark retina gaining most.
+        (Keeping the corners and giving them reference coordinates from the dense
+        alignment instead was less precise.)"""
+        kept = (s.h, s.raw, s.ref, s.velocity, s.origin)
+        if self._refine(ref, s, gray, dense_only=True):
+            self._seed(ref, s, gray)
+            self._keep_agreeing(ref, s, gray)
+        else:
+            s.h, s.raw, s.ref, s.velocity, s.origin = kept
+
+    def _keep_agreeing(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Keep the tracked points that the warped reference confirms: Lucas-Kanade from
+        it to the frame stays within ``fb_max_px`` of each.  Corners seeded on the frame
+        may lie on someone in front of the picture; unchecked, they drag the homography
+        along with the passer-by."""
+        assert s.h is not None
+        view = self._warp_reference(ref, s.h) if len(s.raw) else None
+        if view is None:
+            return
+        (x0, y0, x1, y1), warped, inside, _, _ = view
+        crop = gray[y0:y1, x0:x1]
+        if np.count_nonzero(inside) < 400:
+            return
+        warped = _match_levels(warped, crop, inside > 0)
+        p = (s.raw.reshape(-1, 2) - [x0, y0]).astype(np.float32).reshape(-1, 1, 2)
+        win = (self.cfg.lk_window,) * 2
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+        nxt, ok, _ = cv2.calcOpticalFlowPyrLK(warped, crop, p, p.copy(), winSize=win, maxLevel=1,
+                                              criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        moved = np.linalg.norm((nxt - p).reshape(-1, 2), axis=1)
+        self._keep(s, ok.ravel().astype(bool) & (moved < self.cfg.fb_max_px))
 
     def _align_corners(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
                        crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],

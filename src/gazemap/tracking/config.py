@@ -92,10 +92,16 @@ class TrackerConfig:
     blur_shares: tuple[float, ...] = (0.33, 0.66)
     """Shares of the motion between frames tried as the length of the motion blur when a
     smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
+    polish: bool = True
+    """Follow each registration's corner alignment with a dense one (ECC) and seed the
+    tracked points from it: median error 0.050 -> 0.040 % (calm), p95 0.23 -> 0.14 % (calm)
+    and 0.52 -> 0.44 % (walk).  The keyframe mode turns it off (``MapConfig.
+    keyframe_polish``): a keyframe carries the video's noise, compression and vignetting,
+    and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment
-    to count: a smeared frame in backfill, or where corners slide along edges (ECC's
-    coefficient, -1..1)."""
+    to count: a registration polished after its corners, a smeared frame in backfill, or
+    where corners slide along edges (ECC's coefficient, -1..1)."""
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
@@ -106,6 +112,8 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, bool):
+                continue
             if isinstance(value, tuple) and any(v <= 0 for v in value):
                 raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
             if isinstance(value, int | float) and value <= 0:
