@@ -84,6 +84,7 @@ def test_dense_alignment_is_unbiased(scale):
     err = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1)
     assert err.max() < 0.1 / scale  # within a tenth of a frame pixel
 
+
 def _smooth_texture(size: int, seed: int = 5) -> np.ndarray:
     """A dark, smooth, low-contrast picture (few and weak corners), like the retina."""
     rng = np.random.default_rng(seed)
@@ -94,9 +95,10 @@ def _smooth_texture(size: int, seed: int = 5) -> np.ndarray:
 @pytest.mark.parametrize("scale", [0.5, 0.3])
 @pytest.mark.parametrize("noise_seed", [1, 2, 3])
 def test_registration_is_polished_densely(scale, noise_seed):
-    """A registration's corner alignment is followed by a dense one, and the tracked points
-    are seeded from it: on a smooth picture under sensor noise the corners alone leave
-    0.036-0.069 frame px, the dense polish 0.013-0.023."""
+    """A registration (here from matches 1.5, 1 px off) is aligned by its corners, then
+    densely, and the tracked points are seeded from that: on a smooth picture under
+    sensor noise the corners alone leave 0.036-0.069 frame px, the dense polish
+    0.013-0.023."""
     ref = _smooth_texture(512)
     frame_from_ref = _slanted(scale)
     camera = CameraModel.ideal(1280, 720)
@@ -105,8 +107,10 @@ def test_registration_is_polished_densely(scale, noise_seed):
     clean = _render(ref, frame_from_ref, (1280, 720)).astype(np.float32)
     noise = np.random.default_rng(noise_seed).normal(0, 2.0, clean.shape)
     gray = np.clip(clean + noise, 0, 255).astype(np.uint8)
-    state = _State(h=np.linalg.inv(frame_from_ref) @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]))
-    assert tracker._refine(prepared, state, gray, polish=True)
+    ref_pts = np.array([[x, y] for x in range(40, 480, 55) for y in range(40, 480, 55)], np.float64)
+    frame_pts = apply(frame_from_ref, ref_pts) + [1.5, -1.0]
+    state = _State()
+    assert tracker._accept(prepared, state, gray, frame_pts, ref_pts)
     q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
     err_frame_px = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1) * scale
     assert err_frame_px.max() < 0.03
@@ -114,6 +118,22 @@ def test_registration_is_polished_densely(scale, noise_seed):
     assert len(state.raw) >= TrackerConfig().min_tracked
     np.testing.assert_allclose(apply(state.h, state.raw.reshape(-1, 2).astype(np.float64)), state.ref,
                                atol=1e-3)
+
+
+def test_registration_keeps_its_corners_where_the_polish_is_off(monkeypatch):
+    """``TrackerConfig(polish=False)`` (the keyframe mode's setting) leaves the corner
+    alignment as it is."""
+    frame_from_ref = _slanted(0.5)
+    camera = CameraModel.ideal(1280, 720)
+    config = TrackerConfig(polish=False)
+    prepared = prepare_reference(Reference("tex", _texture(512)), config)
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
+    monkeypatch.setattr(tracker, "_polish", lambda *a: pytest.fail("polished although off"))
+    gray = _render(_texture(512), frame_from_ref, (1280, 720))
+    ref_pts = np.array([[x, y] for x in range(40, 480, 55) for y in range(40, 480, 55)], np.float64)
+    state = _State()
+    assert tracker._accept(prepared, state, gray, apply(frame_from_ref, ref_pts), ref_pts)
+    assert len(state.raw) >= config.min_tracked
 
 
 def test_points_seeded_on_something_in_front_are_dropped():

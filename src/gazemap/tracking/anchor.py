@@ -581,13 +581,10 @@ class AnchorTracker:
         corners do not pin the reference down; ``polish`` follows a corner alignment with a
         dense one (:meth:`_polish`); ``dense_only`` aligns densely at once."""
         assert s.h is not None
-        view = self._warp_reference(ref, s.h)
+        view = self._warp_reference(ref, s.h, gray)
         if view is None:
             return False
-        (x0, y0, x1, y1), warped, inside, mx, my = view
-        crop = gray[y0:y1, x0:x1]
-        if np.count_nonzero(inside) < 400:
-            return False
+        (x0, y0), crop, warped, inside, mx, my = view
         sel = inside > 0
         if blur is not None and np.hypot(*blur) >= 2.0:
             warped = cv2.filter2D(warped, -1, _line_kernel(blur))
@@ -611,12 +608,13 @@ class AnchorTracker:
         self._seed(ref, s, gray)
         return True
 
-    def _warp_reference(self, ref: PreparedReference, h: Array) -> tuple[
-            tuple[int, int, int, int], NDArray[np.uint8], NDArray[np.uint8],
+    def _warp_reference(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> tuple[
+            tuple[int, int], NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8],
             NDArray[np.float32], NDArray[np.float32]] | None:
-        """The reference warped into the frame by ``h``, over the crop around its outline:
-        crop box (x0, y0, x1, y1), warped image, mask of where it holds the reference, and
-        the reference coordinates of every crop pixel (None where too little is in view)."""
+        """The reference warped into the frame by ``h``, over the crop of ``gray`` around
+        its outline: the crop's origin (x0, y0), the crop, the warped image, the mask of
+        where it holds the reference, and the reference coordinates of every crop pixel
+        (None where too little of it is in view)."""
         raw = self._outline_raw(ref, h)
         ok = np.isfinite(raw).all(axis=1)
         if ok.sum() < 3:
@@ -638,7 +636,9 @@ class AnchorTracker:
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
             inside[outside] = 0
         inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
-        return (x0, y0, x1, y1), warped, inside, mx, my
+        if np.count_nonzero(inside) < 400:
+            return None
+        return (x0, y0), gray[y0:y1, x0:x1], warped, inside, mx, my
 
     def _polish(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
         """Align the reference densely from where its corners put it, and seed the tracked
@@ -661,13 +661,10 @@ class AnchorTracker:
         may lie on someone in front of the picture; unchecked, they drag the homography
         along with the passer-by."""
         assert s.h is not None
-        view = self._warp_reference(ref, s.h) if len(s.raw) else None
+        view = self._warp_reference(ref, s.h, gray) if len(s.raw) else None
         if view is None:
             return
-        (x0, y0, x1, y1), warped, inside, _, _ = view
-        crop = gray[y0:y1, x0:x1]
-        if np.count_nonzero(inside) < 400:
-            return
+        (x0, y0), crop, warped, inside, _, _ = view
         warped = _match_levels(warped, crop, inside > 0)
         p = (s.raw.reshape(-1, 2) - [x0, y0]).astype(np.float32).reshape(-1, 1, 2)
         win = (self.cfg.lk_window,) * 2
