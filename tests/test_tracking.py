@@ -11,6 +11,7 @@ from gazemap.mapping.occlusion import ReferencePyramid
 from gazemap.references import Reference
 from gazemap.tracking.anchor import (
     LOST,
+    REGISTERED,
     TRACKED,
     AnchorTracker,
     MotionGate,
@@ -224,9 +225,9 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
     aligned_at: list[int] = []
     align = tracker._align_in_place
 
-    def spy(prepared_ref, state, gray):
+    def spy(prepared_ref, state, gray, **kw):
         aligned_at.append(next(i for i, f in frames if f is gray))
-        return align(prepared_ref, state, gray)
+        return align(prepared_ref, state, gray, **kw)
 
     monkeypatch.setattr(tracker, "_align_in_place", spy)
     followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), reading()))
@@ -238,3 +239,70 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         assert gray is frame
         assert count >= TrackerConfig().min_tracked
         assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px
+
+
+@pytest.mark.parametrize(("texture", "bound"), [(_smooth_texture, 0.15), (_texture, 0.01)])
+def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
+    """A tracked frame whose points have drifted (0.4, 0.3 px one way and 0.3 px of noise)
+    gets its homography from those points aligned to the reference itself, in a corner of
+    the view where vignetting shades the picture: from 0.55 frame px off to within 0.08-
+    0.12 (smooth picture) and 0.005 (textured); without the high-pass 0.31 and 0.017."""
+    ref = texture(512)
+    frame_from_ref = _slanted(0.5)
+    frame_from_ref[:2, 2] = 80.0, 60.0
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("pic", ref), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    yy, xx = np.mgrid[0:720, 0:1280]
+    vignette = 1 - 0.35 * ((xx - 640) ** 2 + (yy - 360) ** 2) / (640**2 + 360**2)
+    rng = np.random.default_rng(1)
+    shaded = _render(ref, frame_from_ref, (1280, 720)) * vignette + rng.normal(0, 2.0, (720, 1280))
+    gray = cv2.GaussianBlur(np.clip(shaded, 0, 255).astype(np.uint8), (0, 0), 0.5)
+    ref_pts = np.array([[x, y] for x in range(30, 490, 30) for y in range(30, 490, 30)], np.float64)
+    raw = apply(frame_from_ref, ref_pts) + [0.4, -0.3] + rng.normal(0, 0.3, ref_pts.shape)
+    h = cv2.findHomography(raw, ref_pts)[0]
+    state = _State(h=h, raw=raw.astype(np.float32).reshape(-1, 1, 2), ref=ref_pts)
+    q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
+    before = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1).max() * 0.5
+    tracker._snap(prepared, state, gray)
+    after = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1).max() * 0.5
+    assert before > 0.4 and after < bound  # frame px
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)  # followed on as they were
+
+
+def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch):
+    """At an anchor frame a reference followed by its tracked points is aligned to itself
+    from the tracked homography (1.5, 1 px off here); keypoints are not needed."""
+    tracker, prepared = _texture_tracker()
+    gray = _render(_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    monkeypatch.setattr(tracker, "_anchor", lambda *a: pytest.fail("registered by keypoints"))
+    truth = np.linalg.inv(FOLLOWED_FRAME_FROM_REF)
+    state = _State(h=truth @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]),
+                   since_anchor=TrackerConfig().anchor_interval - 1)
+    tracker._seed(prepared, state, gray)
+    state.origin, state.origin_gray = state.raw.copy(), gray
+    status, count = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
+    assert status == REGISTERED and count >= TrackerConfig().min_tracked
+    q = np.array([[256.0, 256.0], [100.0, 400.0]])
+    assert np.linalg.norm(apply(state.h, apply(FOLLOWED_FRAME_FROM_REF, q)) - q, axis=1).max() < 0.05
+    assert state.since_anchor == 0 and state.origin_gray is gray
+
+
+@pytest.mark.parametrize("snap", [True, False])
+def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snap):
+    config = TrackerConfig(snap=snap)
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("tex", _texture(512)), config)
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
+    gray = _render(_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    snapped: list[int] = []
+    monkeypatch.setattr(tracker, "_snap", lambda *a: snapped.append(1))
+    state = _State(h=np.linalg.inv(FOLLOWED_FRAME_FROM_REF))
+    tracker._seed(prepared, state, gray)
+    state.origin, state.origin_gray = state.raw.copy(), gray
+    status, _ = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
+    assert status == TRACKED and len(snapped) == int(snap)

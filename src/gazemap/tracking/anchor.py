@@ -7,12 +7,15 @@ Per reference and frame:
    when they were seeded) are followed with pyramidal Lucas–Kanade flow from the frame
    they were seeded in (forward–backward checked; one flow step from the registration,
    so errors do not add up from frame to frame); their undistorted positions against
-   their fixed reference coordinates give ``ref_from_frame`` by MAGSAC.
-2. **Anchor.** Every ``anchor_interval`` frames, and whenever tracking weakens, the
-   frame is registered afresh against the reference's own features (RootSIFT, FLANN,
-   ratio test, MAGSAC) in the region where the reference is expected, then aligned to
-   the warped reference itself (its corners by Lucas-Kanade, then densely by ECC); new
-   corners are seeded from that registration.
+   their fixed reference coordinates give ``ref_from_frame`` by MAGSAC.  That homography
+   is then re-estimated from the points aligned to the reference itself, warped into the
+   frame (``snap``).
+2. **Anchor.** Every ``anchor_interval`` frames the reference itself is aligned to the
+   frame from the tracked homography (its corners by Lucas-Kanade, then densely by ECC)
+   and new corners are seeded from that.  Where that fails, and whenever tracking
+   weakens, the frame is registered afresh against the reference's own features
+   (RootSIFT, FLANN, ratio test, MAGSAC) in the region where the reference is expected,
+   then aligned the same way.
 3. **Search.** A reference that is not located is searched for in the whole frame with
    ORB, and around the gaze point with SIFT, so one that leaves view and comes back is
    found again.  A search is repeated only when the view has moved since the last one
@@ -129,6 +132,20 @@ def _match_levels(img: NDArray[np.uint8], like: NDArray[np.uint8],
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def _highpass(img: NDArray[np.uint8], sigma: float) -> NDArray[np.uint8]:
+    """``img`` less its Gaussian blur of ``sigma`` px, around grey 128: fine detail without
+    the shading."""
+    return cv2.addWeighted(img, 1.0, cv2.GaussianBlur(img, (0, 0), sigma), -1.0, 128)
+
+
+def _ref_coords(mx: NDArray[np.float32], my: NDArray[np.float32],
+                pts: NDArray[np.floating]) -> NDArray[np.float32]:
+    """Reference coordinates at crop points ``pts`` (N, 2) from the per-pixel maps."""
+    x, y = pts[:, 0:1].astype(np.float32), pts[:, 1:2].astype(np.float32)
+    return np.column_stack([cv2.remap(mx, x, y, cv2.INTER_LINEAR).ravel(),
+                            cv2.remap(my, x, y, cv2.INTER_LINEAR).ravel()])
+
+
 class MotionGate:
     """How far the view has moved (median sparse flow at quarter resolution, summed) and
     how sharp the frame is (variance of the Laplacian), to tell when a search is worth
@@ -187,6 +204,21 @@ class _State:
     motion_at_window: float = -1e18
     view_at_search: NDArray[np.uint8] | None = None
     view_at_window: NDArray[np.uint8] | None = None
+
+
+@dataclass
+class _Flow:
+    """Tracked points followed from the warped reference into the frame crop at ``origin``
+    (frame px): where they start and end (crop px), which held (found, within
+    ``fb_max_px``), the mask of the picture in the crop and its reference coordinates."""
+
+    origin: Array
+    start: NDArray[np.float32]
+    end: NDArray[np.float32]
+    held: NDArray[np.bool_]
+    inside: NDArray[np.uint8]
+    mx: NDArray[np.float32]
+    my: NDArray[np.float32]
 
 
 @dataclass
@@ -330,7 +362,7 @@ class AnchorTracker:
         where neither holds (reading no further frames).  Hands a reference over from
         one chunk to the next, whose fresh search can miss a far or pale picture that
         was being followed."""
-        s, prev = _State(h=h.copy()), None
+        s, prev, cfg = _State(h=h.copy()), None, self.cfg
         for index, frame in frames:
             gray = np.ascontiguousarray(frame)
             if prev is None:
@@ -341,11 +373,14 @@ class AnchorTracker:
             cv2.setRNGSeed(index)
             count = self._track(s, prev, gray, ref) if len(s.raw) else 0
             s.since_anchor += 1
-            weak = count < self.cfg.min_tracked
-            if (weak or s.since_anchor >= self.cfg.anchor_interval) and self._align_in_place(ref, s, gray):
+            weak = count < cfg.min_tracked
+            if ((weak or s.since_anchor >= cfg.anchor_interval)
+                    and self._align_in_place(ref, s, gray, polish=cfg.polish and not weak)):
                 count = len(s.raw)
             elif weak:
                 break
+            elif cfg.snap:
+                self._snap(ref, s, gray)
             assert s.h is not None
             yield index, gray, s.h.copy(), count
             prev = gray
@@ -362,6 +397,8 @@ class AnchorTracker:
         s.since_window += 1
         weak = s.h is None or tracked < cfg.min_tracked
         if s.h is not None and (weak or s.since_anchor >= cfg.anchor_interval):
+            if not weak and self._align_in_place(ref, s, gray, polish=cfg.polish):
+                return REGISTERED, len(s.raw)
             est = self._anchor(ref, s, gray)
             if est:
                 return REGISTERED, est.inliers
@@ -380,6 +417,8 @@ class AnchorTracker:
                 return REGISTERED, est.inliers
         if s.h is None:
             return LOST, 0
+        if cfg.snap and tracked:
+            self._snap(ref, s, gray)
         return TRACKED, tracked
 
     def _search_due(self, s: _State) -> bool:
@@ -487,17 +526,21 @@ class AnchorTracker:
         feats = Features(feats.points + [x0, y0], feats.descriptors)
         return self._register(ref, s, gray, feats)
 
-    def _align_in_place(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> bool:
-        """Where the tracked points run out and keypoints fail to re-register the reference
-        (a pale or far picture gives too few), align the reference itself to the frame from
-        where it was last followed, and follow it from this frame on: anchored to the
-        reference, not to earlier frames, so no error accumulates.  Only then: done at every
-        failed anchor frame it made the walk's retina less precise (median 0.062 -> 0.067 %)
-        than points followed from the last registration.  Only the corners' alignment counts:
-        the dense fallback, started from a frame-old estimate without keypoints to confirm
-        it, settled 2 % of the width off on a far, dark picture of the walk scene."""
+    def _align_in_place(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                        polish: bool = False) -> bool:
+        """Align the reference itself to the frame from where it is followed (its corners
+        by Lucas-Kanade; then densely with ``polish``), and follow it from this frame on:
+        anchored to the reference, not to earlier frames, so no error accumulates.
+
+        The anchor frames' registration while tracking holds: starting from the tracked
+        homography it needs no keypoints, which fail on a picture stretched at the edge of
+        a fisheye view (the walk scene's last fifth 0.075 -> 0.044 % on such a picture).
+        Where the tracked points run out, the fallback after keypoints failed (a pale or
+        far picture gives too few).  Only the corners' alignment counts: the dense
+        fallback, started from a frame-old estimate without keypoints to confirm it,
+        settled 2 % of the width off on a far, dark picture of the walk scene."""
         h0 = s.h
-        if not self._refine(ref, s, gray, dense=False):
+        if not self._refine(ref, s, gray, dense=False, polish=polish):
             s.h = h0
             return False
         s.since_anchor = 0
@@ -660,19 +703,65 @@ class AnchorTracker:
         it to the frame stays within ``fb_max_px`` of each.  Corners seeded on the frame
         may lie on someone in front of the picture; unchecked, they drag the homography
         along with the passer-by."""
+        flow = self._flow_from_reference(ref, s, gray, levels=1)
+        if flow is not None:
+            self._keep(s, flow.held)
+
+    def _snap(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Re-estimate a tracked frame's homography from its tracked points aligned to the
+        reference itself, warped into the frame by the tracked homography (one Lucas-Kanade
+        level, both images high-passed so that shading across the picture does not pull
+        the points; the frame fills the warped image around the picture, so that windows
+        at its border compare like with like).  The points themselves are followed on as
+        before.  Anchored on the reference in every frame, not only at registrations:
+        walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
+        the width."""
+        cfg = self.cfg
+        flow = self._flow_from_reference(ref, s, gray, levels=0, fill=True,
+                                         highpass=cfg.snap_highpass_px)
+        if flow is None:
+            return
+        hh, ww = flow.inside.shape
+        in_crop = (flow.start >= 0).all(axis=1) & (flow.start < [ww - 1, hh - 1]).all(axis=1)
+        use = flow.held & in_crop
+        q = np.round(flow.start[use]).astype(int)
+        use[use] = flow.inside[q[:, 1], q[:, 0]] > 0
+        if use.sum() < cfg.min_inliers:
+            return
+        ref_xy = _ref_coords(flow.mx, flow.my, flow.start[use])
+        und = self.camera.undistorted_from_raw(flow.end[use] + flow.origin, self.p)
+        fin = np.isfinite(und).all(axis=1)
+        est, _ = estimate(und[fin], ref_xy[fin], cfg.track_ransac_px * self._px, cfg.min_tracked, 0.5)
+        if est:
+            est = self._validated(est, ref)
+        if est:
+            s.h = est.h
+
+    def _flow_from_reference(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                             levels: int, fill: bool = False, highpass: float = 0.0) -> _Flow | None:
+        """Lucas-Kanade from the reference, warped into the frame by ``s.h``, to the frame,
+        starting at the tracked points where they are (``levels`` pyramid levels); with
+        ``fill`` the frame fills the warped image outside the picture, with ``highpass``
+        (px) both lose their shading (a Gaussian of that sigma subtracted)."""
         assert s.h is not None
         view = self._warp_reference(ref, s.h, gray) if len(s.raw) else None
         if view is None:
-            return
-        (x0, y0), crop, warped, inside, _, _ = view
+            return None
+        (x0, y0), crop, warped, inside, mx, my = view
         warped = _match_levels(warped, crop, inside > 0)
+        if fill:
+            warped = np.where(inside > 0, warped, crop)
+        if highpass > 0:
+            warped, crop = _highpass(warped, highpass), _highpass(crop, highpass)
         p = (s.raw.reshape(-1, 2) - [x0, y0]).astype(np.float32).reshape(-1, 1, 2)
         win = (self.cfg.lk_window,) * 2
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
-        nxt, ok, _ = cv2.calcOpticalFlowPyrLK(warped, crop, p, p.copy(), winSize=win, maxLevel=1,
+        nxt, ok, _ = cv2.calcOpticalFlowPyrLK(warped, crop, p, p.copy(), winSize=win, maxLevel=levels,
                                               criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         moved = np.linalg.norm((nxt - p).reshape(-1, 2), axis=1)
-        self._keep(s, ok.ravel().astype(bool) & (moved < self.cfg.fb_max_px))
+        held = ok.ravel().astype(bool) & (moved < self.cfg.fb_max_px)
+        return _Flow(np.array([x0, y0], np.float64), p.reshape(-1, 2), nxt.reshape(-1, 2), held,
+                     inside, mx, my)
 
     def _align_corners(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
                        crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
@@ -695,11 +784,7 @@ class AnchorTracker:
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < 0.5)
         if good.sum() < self.cfg.min_inliers:
             return False
-        p = pts.reshape(-1, 2)[good]
-        ref_xy = np.column_stack([cv2.remap(mx, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
-                                            cv2.INTER_LINEAR).ravel(),
-                                  cv2.remap(my, p[:, 0:1].astype(np.float32), p[:, 1:2].astype(np.float32),
-                                            cv2.INTER_LINEAR).ravel()])
+        ref_xy = _ref_coords(mx, my, pts.reshape(-1, 2)[good])
         return self._adopt(ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
 
     def _adopt(self, ref: PreparedReference, s: _State, frame_raw: Array, ref_xy: Array) -> bool:

@@ -98,6 +98,16 @@ class TrackerConfig:
     and 0.52 -> 0.44 % (walk).  The keyframe mode turns it off (``MapConfig.
     keyframe_polish``): a keyframe carries the video's noise, compression and vignetting,
     and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
+    snap: bool = True
+    """Re-estimate each tracked frame's homography from its points aligned to the warped
+    reference (:meth:`AnchorTracker._snap`): walk median 0.053 -> 0.039 %, p95 0.42 ->
+    0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
+    On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
+    0.056 %, walk p95 0.41 -> 0.47 %)."""
+    snap_highpass_px: float = 4.0
+    """Sigma of the Gaussian taken from both images before that alignment, so that shading
+    across a picture does not pull its points (px); without it the fast scene's p95 rose
+    0.35 -> 0.38 % (2 and 8 px did as well as 4)."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment
     to count: a registration polished after its corners, a smeared frame in backfill, or
