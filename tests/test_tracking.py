@@ -137,11 +137,15 @@ def test_registration_keeps_its_corners_where_the_polish_is_off(monkeypatch):
     assert len(state.raw) >= config.min_tracked
 
 
-def test_points_seeded_on_something_in_front_are_dropped():
-    """After the dense polish the tracked points are seeded on the frame; those on a small
-    occluder (too small to spoil the dense alignment) are dropped, as the warped reference
-    does not confirm them (6 of 160 lie on it without the check)."""
+@pytest.mark.parametrize("corners", [True, False])
+def test_points_seeded_on_something_in_front_are_dropped(monkeypatch, corners):
+    """After a dense alignment the tracked points are seeded on the frame: after the
+    corners' alignment, polished, or where the corners fail (the dense fallback).  Those
+    on a small occluder (too small to spoil the dense alignment) are dropped, as the
+    warped reference does not confirm them (6 of 160 lie on it without the check)."""
     tracker, prepared = _texture_tracker()
+    if not corners:
+        monkeypatch.setattr(tracker, "_align_corners", lambda *a: False)
     frame_from_ref = _slanted(0.5)
     gray = _render(_texture(512), frame_from_ref, (1280, 720))
     noise = np.random.default_rng(7).uniform(0, 255, (40, 30)).astype(np.float32)

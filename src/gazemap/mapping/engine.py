@@ -180,7 +180,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v9", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v10", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict())
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
                                                                        r.reference.mask))

@@ -645,10 +645,11 @@ class AnchorTracker:
         if not dense:
             return False
         # the corners do not pin the reference down (they slide along long straight edges):
-        # align it densely and track corners seeded from the result
+        # align it densely and track corners seeded from the result that it confirms
         if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
             return False
         self._seed(ref, s, gray)
+        self._keep_agreeing(ref, s, gray)
         return True
 
     def _warp_reference(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> tuple[
