@@ -356,8 +356,8 @@ class AnchorTracker:
     def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
                   ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int]]:
         """Follow a reference located by ``h`` in the first of ``frames`` into the next
-        ones, as a chunk follows it (tracked points; aligned to the reference itself
-        every ``anchor_interval`` frames and where tracking weakens); yields ``(index,
+        ones, as a chunk follows it (tracked points, snapped to the reference; aligned to
+        it every ``anchor_interval`` frames and where tracking weakens); yields ``(index,
         frame, ref_from_undistorted, points)`` per following frame and stops at the first
         where neither holds (reading no further frames).  Hands a reference over from
         one chunk to the next, whose fresh search can miss a far or pale picture that
@@ -716,7 +716,8 @@ class AnchorTracker:
         at its border compare like with like).  The points themselves are followed on as
         before.  Anchored on the reference in every frame, not only at registrations:
         walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
-        the width."""
+        the width.  Frames filled in backwards (:meth:`_backfill`, smeared by motion) are
+        not snapped."""
         cfg = self.cfg
         flow = self._flow_from_reference(ref, s, gray, levels=0, fill=True,
                                          highpass=cfg.snap_highpass_px)
@@ -730,13 +731,20 @@ class AnchorTracker:
         if use.sum() < cfg.min_inliers:
             return
         ref_xy = _ref_coords(flow.mx, flow.my, flow.start[use])
-        und = self.camera.undistorted_from_raw(flow.end[use] + flow.origin, self.p)
-        fin = np.isfinite(und).all(axis=1)
-        est, _ = estimate(und[fin], ref_xy[fin], cfg.track_ransac_px * self._px, cfg.min_tracked, 0.5)
-        if est:
-            est = self._validated(est, ref)
+        est, _ = self._fit(ref, flow.end[use] + flow.origin, ref_xy, cfg.min_tracked)
         if est:
             s.h = est.h
+
+    def _fit(self, ref: PreparedReference, frame_raw: Array, ref_xy: Array,
+             least: int) -> tuple[Estimate, NDArray[np.intp]]:
+        """The validated homography of correspondences (raw frame pixels, reference pixels)
+        with at least ``least`` inliers (half of them or more), and the inliers' indices."""
+        und = self.camera.undistorted_from_raw(frame_raw, self.p)
+        fin = np.isfinite(und).all(axis=1)
+        est, inl = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px, least, 0.5)
+        if est:
+            est = self._validated(est, ref)
+        return est, np.nonzero(fin)[0][inl]
 
     def _flow_from_reference(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                              levels: int, fill: bool = False, highpass: float = 0.0) -> _Flow | None:
@@ -791,16 +799,10 @@ class AnchorTracker:
     def _adopt(self, ref: PreparedReference, s: _State, frame_raw: Array, ref_xy: Array) -> bool:
         """Take the homography of correspondences (raw frame pixels, reference pixels) when
         it is valid; its inliers become the tracked points."""
-        und = self.camera.undistorted_from_raw(frame_raw, self.p)
-        fin = np.isfinite(und).all(axis=1)
-        est, inl = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px,
-                            self.cfg.min_inliers, 0.5)
-        if est:
-            est = self._validated(est, ref)
+        est, keep = self._fit(ref, frame_raw, ref_xy, self.cfg.min_inliers)
         if not est:
             return False
         s.h = est.h
-        keep = np.nonzero(fin)[0][inl]
         s.raw = frame_raw[keep].astype(np.float32).reshape(-1, 1, 2)
         s.ref = ref_xy[keep]
         s.velocity = np.zeros_like(s.raw)
