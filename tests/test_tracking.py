@@ -227,16 +227,24 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
             yield index, frame
 
     aligned_at: list[int] = []
-    align = tracker._align_in_place
+    snapped_at: list[int] = []
+    align, snap = tracker._align_in_place, tracker._snap
 
     def spy(prepared_ref, state, gray, **kw):
         aligned_at.append(next(i for i, f in frames if f is gray))
         return align(prepared_ref, state, gray, **kw)
 
+    def snap_spy(prepared_ref, state, gray):
+        snapped_at.append(next(i for i, f in frames if f is gray))
+        return snap(prepared_ref, state, gray)
+
     monkeypatch.setattr(tracker, "_align_in_place", spy)
+    monkeypatch.setattr(tracker, "_snap", snap_spy)
     followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), reading()))
     assert [f[0] for f in followed] == list(range(1, 14))
-    assert aligned_at == [TrackerConfig().anchor_interval, 14]
+    interval = TrackerConfig().anchor_interval
+    assert aligned_at == [interval, 14]
+    assert snapped_at == [i for i in range(1, 14) if i != interval]  # every tracked frame
     assert read == list(range(15))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     for (_, gray, h, count), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):
@@ -276,12 +284,16 @@ def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
 
 def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch):
     """At an anchor frame a reference followed by its tracked points is aligned to itself
-    from the tracked homography (1.5, 1 px off here); keypoints are not needed."""
+    from the tracked homography (1.5, 1 px off here), its corners and then densely;
+    keypoints are not needed."""
     tracker, prepared = _texture_tracker()
     gray = _render(_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
     monkeypatch.setattr(tracker, "_anchor", lambda *a: pytest.fail("registered by keypoints"))
+    polished: list[int] = []
+    polish = tracker._polish
+    monkeypatch.setattr(tracker, "_polish", lambda *a: polished.append(1) or polish(*a))
     truth = np.linalg.inv(FOLLOWED_FRAME_FROM_REF)
     state = _State(h=truth @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]),
                    since_anchor=TrackerConfig().anchor_interval - 1)
@@ -289,6 +301,7 @@ def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypa
     state.origin, state.origin_gray = state.raw.copy(), gray
     status, count = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
     assert status == REGISTERED and count >= TrackerConfig().min_tracked
+    assert polished == [1]  # aligned densely too, as a registration is
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     assert np.linalg.norm(apply(state.h, apply(FOLLOWED_FRAME_FROM_REF, q)) - q, axis=1).max() < 0.05
     assert state.since_anchor == 0 and state.origin_gray is gray

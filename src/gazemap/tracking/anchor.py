@@ -402,7 +402,7 @@ class AnchorTracker:
             est = self._anchor(ref, s, gray)
             if est:
                 return REGISTERED, est.inliers
-            if not weak:
+            if not weak:  # the alignment from it just failed: the tracked homography stands
                 return TRACKED, tracked
             if self._align_in_place(ref, s, gray):
                 return TRACKED, len(s.raw)
