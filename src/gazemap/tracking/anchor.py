@@ -648,8 +648,7 @@ class AnchorTracker:
         # align it densely and track corners seeded from the result that it confirms
         if not self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0):
             return False
-        self._seed(ref, s, gray)
-        self._keep_agreeing(ref, s, gray)
+        self._seed_confirmed(ref, s, gray)
         return True
 
     def _warp_reference(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> tuple[
@@ -694,16 +693,16 @@ class AnchorTracker:
         alignment instead was less precise.)"""
         kept = (s.h, s.raw, s.ref, s.velocity, s.origin)
         if self._refine(ref, s, gray, dense_only=True):
-            self._seed(ref, s, gray)
-            self._keep_agreeing(ref, s, gray)
+            self._seed_confirmed(ref, s, gray)
         else:
             s.h, s.raw, s.ref, s.velocity, s.origin = kept
 
-    def _keep_agreeing(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
-        """Keep the tracked points that the warped reference confirms: Lucas-Kanade from
-        it to the frame stays within ``fb_max_px`` of each.  Corners seeded on the frame
-        may lie on someone in front of the picture; unchecked, they drag the homography
-        along with the passer-by."""
+    def _seed_confirmed(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Seed corners on the frame from a dense alignment (:meth:`_seed`) and keep those
+        that the warped reference confirms: Lucas-Kanade from it to the frame stays within
+        ``fb_max_px`` of each.  Corners seeded on the frame may lie on someone in front of
+        the picture; unchecked, they drag the homography along with the passer-by."""
+        self._seed(ref, s, gray)
         flow = self._flow_from_reference(ref, s, gray, levels=1)
         if flow is not None:
             self._keep(s, flow.held)
