@@ -3,6 +3,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pandas as pd
@@ -291,12 +292,69 @@ def test_cancel_stops_cleanly(small, tmp_path):
     assert not list((tmp_path / "cache").rglob("*.npz"))
 
 
+def _chunked(workers: int):
+    from gazemap.mapping.engine import MapConfig
+    from gazemap.tracking.config import TrackerConfig
+
+    return MapConfig(tracker=TrackerConfig(chunk_frames=20), workers=workers)
+
+
+def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_path):
+    """90 frames in chunks of 20, computed by three threads, each decoding its own runs
+    of chunks: the same results as one thread computing them in order; all are cached."""
+    rec, refs = open_recording(small), _refs(small)
+    one = map_recording(rec, refs, config=_chunked(1))
+    threads = set()
+    many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path,
+                         progress=lambda done, total: threads.add(threading.current_thread().name))
+    assert many.run["workers"] == 3 and len({t for t in threads if t.startswith("gazemap")}) >= 2
+    pd.testing.assert_frame_equal(one.gaze, many.gaze)
+    for r in refs:
+        pd.testing.assert_frame_equal(one.homographies[r.name], many.homographies[r.name])
+    assert len(list(tmp_path.rglob("chunk_*.npz"))) == 5 * len(refs)
+    again = map_recording(rec, refs, config=_chunked(1), cache_dir=tmp_path)  # workers: not in the key
+    assert again.run["chunks_from_cache"] == 5
+    pd.testing.assert_frame_equal(one.gaze, again.gaze)
+
+
+def test_an_error_in_one_thread_stops_the_others_and_is_raised(small, tmp_path, monkeypatch):
+    """Two threads: the first fails once the second is at work on chunk 2 (of runs 0-1,
+    2-3, 4); the failure is raised as it is, the second stops mid-chunk, and nothing after
+    the failure is computed or cached."""
+    from gazemap.tracking.anchor import AnchorTracker
+
+    run_chunk, started = AnchorTracker.run_chunk, threading.Event()
+
+    def failing(self, frames, start, count, *args, **kw):
+        if start == 0:
+            assert started.wait(30)
+            raise ValueError("chunk 0 failed")
+        if start == 40:
+            started.set()
+        return run_chunk(self, frames, start, count, *args, **kw)
+
+    monkeypatch.setattr(AnchorTracker, "run_chunk", failing)
+    with pytest.raises(ValueError, match="chunk 0 failed"):
+        map_recording(open_recording(small), _refs(small)[:1], config=_chunked(2),
+                      cache_dir=tmp_path)
+    assert not list(tmp_path.rglob("chunk_*.npz"))
+
+
+def test_cancel_stops_every_thread(small, tmp_path):
+    with pytest.raises(CancelledError):
+        map_recording(open_recording(small), _refs(small)[:1], cancel=lambda: True,
+                      config=_chunked(3), cache_dir=tmp_path)
+    assert not list(tmp_path.rglob("chunk_*.npz"))
+
+
 def test_bad_arguments(small):
     rec = open_recording(small)
     with pytest.raises(ConfigError):
         map_recording(rec, [])
     with pytest.raises(ConfigError):
         map_recording(rec, _refs(small)[:1], frames=(50, 20))
+    with pytest.raises(ConfigError, match="workers"):
+        _chunked(-1)
 
 
 def test_cli_map_and_errors(small, tmp_path):

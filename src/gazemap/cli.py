@@ -77,6 +77,8 @@ def _parser() -> argparse.ArgumentParser:
     mp.add_argument("--format", help="force a reader instead of detecting the format")
     mp.add_argument("--cache-dir", type=Path, help="cache folder (default ~/.cache/gazemap)")
     mp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    mp.add_argument("--workers", type=_count, default=0,
+                    help="chunks computed at once (default: one per CPU core, at most 4)")
     mp.add_argument("--method", choices=("anchor", "chain"), default="anchor",
                     help="anchor: registration against the reference (default); chain: the "
                     "thesis's consecutive-frame chain to a keyframe (needs --keyframe)")
@@ -218,8 +220,15 @@ def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
     return first, stop
 
 
+def _count(text: str) -> int:
+    """argparse type: a whole number >= 0."""
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return int(text)
+
+
 def _cmd_map(args: argparse.Namespace) -> int:
-    from .mapping import AOI, load_aois, map_keyframe, map_recording
+    from .mapping import AOI, MapConfig, load_aois, map_keyframe, map_recording
     from .mapping.cache import default_cache_dir
     from .progress import ProgressBar
     from .references import load_reference
@@ -237,17 +246,18 @@ def _cmd_map(args: argparse.Namespace) -> int:
         result = map_chain(rec, args.keyframe, raw, frames=section, cache_dir=cache,
                            progress=ProgressBar("chaining"))
         return _written(result, args.out)
+    config = MapConfig(workers=args.workers)
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
         result = map_keyframe(rec, args.keyframe, raw, frames=section, cache_dir=cache,
-                              progress=ProgressBar("mapping"))
+                              progress=ProgressBar("mapping"), config=config)
         return _written(result, args.out)
     refs = [load_reference(p) for p in args.reference]
     aois = [AOI(a["name"], a["reference"], a["corners"])
             for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
-                           progress=ProgressBar("mapping"))
+                           progress=ProgressBar("mapping"), config=config)
     return _written(result, args.out)
 
 

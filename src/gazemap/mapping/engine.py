@@ -2,16 +2,20 @@
 
 The work is split into chunks of ``TrackerConfig.chunk_frames`` frames; each chunk
 starts with a fresh search (an anchor frame), so chunks are independent units that a
-cache or a cluster can hold or run on their own.  Each gaze sample is mapped with the
-two frames around its own timestamp: its undistorted position is carried to the
-reference by both frames' homographies and the results are blended by time.
+cache or a cluster can hold or run on their own; here a pool of threads computes them.
+Each gaze sample is mapped with the frames around its own timestamp: its undistorted
+position is carried to the reference by their homographies and the results are blended
+by time.
 """
 
 from __future__ import annotations
 
 import itertools
+import os
+import threading
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,12 +69,19 @@ class MapConfig:
     a keyframe (noise, compression and vignetting of the video in it) it made the calm and
     fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
     0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
+    workers: int = 0
+    """Threads that compute chunks at once; 0: one per CPU core, at most 4 (count).  The
+    results do not depend on it (nor on the cache key): each chunk is computed alike."""
     keyframe_margin: float = 0.04
     """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
     side, for the ROI's own border (the edge of a picture against its frame) (share).
     Wider margins take in the frame and the wall, alike around every picture of a
     gallery: at 0.1 one picture's plane was registered onto another (precision 0.95
     instead of 1.0 on the fast scenes); 0 located 1-3 % fewer samples on one of them."""
+
+    def __post_init__(self) -> None:
+        if self.workers < 0:
+            raise ConfigError(f"workers must be 0 (one per core) or more, got {self.workers}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -128,8 +139,10 @@ def map_recording(
     t = time.perf_counter()
     job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
     hs, status, inliers, occl, cached = job.run(f0, f1)
-    timings["decode_s"] = job.decode_s
-    timings["registration_s"] = time.perf_counter() - t - job.decode_s
+    stage = time.perf_counter() - t
+    share = min(1.0, job.decode_s / job.busy_s) if job.busy_s > 0 else 0.0
+    timings["decode_s"] = stage * share  # the stage's wall time, split as the threads spent it
+    timings["registration_s"] = stage - timings["decode_s"]
     t = time.perf_counter()
     result = _assemble(recording, references, aois, config, (f0, f1), job.gaze_und, hs, status,
                        inliers, occl)
@@ -139,7 +152,7 @@ def map_recording(
     result.run.update({
         "gazemap_version": __version__, "opencv_version": cv2.__version__, "method": "anchor",
         "frames": [f0, f1 - 1], "frames_processed": n_frames, "chunks_from_cache": cached[0],
-        "reference_chunks_from_cache": cached[1],
+        "reference_chunks_from_cache": cached[1], "workers": job.workers,
         "frames_per_second": n_frames / max(timings["total_s"], 1e-9), "timings": timings,
         "config": config.to_dict(), "references": names,
         "undistorted_camera_matrix": p.tolist(),
@@ -169,7 +182,11 @@ class _Job:
                  cancel: Callable[[], bool] | None):
         self.rec, self.prepared, self.p, self.cfg = rec, prepared, p, config
         self.progress, self.cancel = progress, cancel
-        self.decode_s = 0.0  # time spent waiting for decoded frames
+        self.decode_s = 0.0  # time spent waiting for decoded frames, summed over threads
+        self.busy_s = 0.0  # time spent computing chunks, summed over threads
+        self.workers = config.workers or min(4, os.cpu_count() or 1)
+        self._lock, self._stop = threading.Lock(), threading.Event()
+        self._done, self._total = 0, 0
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
@@ -181,7 +198,8 @@ class _Job:
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
         common = digest("anchor-v10", fingerprint_file(rec.video_path), rec.frame_times,
-                        g.timestamps, g.xy, g.confidence, rec.camera.to_dict(), config.to_dict())
+                        g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
+                        {k: v for k, v in config.to_dict().items() if k != "workers"})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
                                                                        r.reference.mask))
                        for r in prepared}
@@ -190,56 +208,87 @@ class _Job:
                                              dict[str, NDArray[np.int32]], dict[str, Array],
                                              tuple[int, int]]:
         """Per-frame results of frames ``f0..f1-1``, and how many chunks (every reference)
-        and chunk-reference pairs came from the cache."""
+        and chunk-reference pairs came from the cache.  Chunks not in the cache are
+        computed by ``workers`` threads, each decoding its own runs of consecutive chunks."""
         size = self.cfg.tracker.chunk_frames
         names = [r.reference.name for r in self.prepared]
-        n_gaze = len(self.rec.gaze)
         first, last = f0 // size, (f1 - 1) // size
         c_start, c_stop = first * size, min((last + 1) * size, self.rec.frame_count)
+        chunks = {c: {n: self.caches[n].load(c) for n in names} for c in range(first, last + 1)}
+        todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
+        cached = len(chunks) - len(todo)
+        from_cache = sum(d is not None for data in chunks.values() for d in data.values())
+        self._done, self._total = 0, c_stop - c_start
+        if cached:
+            self._report(sum(min(size, self.rec.frame_count - c * size) for c in chunks if c not in todo))
+        runs = _runs(todo, 1 if self.workers == 1 else 2 * self.workers)
+        if len(runs) <= 1 or self.workers == 1:
+            for run in runs:
+                self._compute_run(run, chunks)
+        else:
+            self._in_threads(runs, chunks)
         hs = {n: np.full((c_stop - c_start, 3, 3), np.nan) for n in names}
         st = {n: np.zeros(c_stop - c_start, np.int8) for n in names}
         inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
-        occl = {n: np.full(n_gaze, np.nan) for n in names}
-        cached, from_cache, done = 0, 0, 0
-        ahead = self.cfg.tracker.chunk_lookahead
+        occl = {n: np.full(len(self.rec.gaze), np.nan) for n in names}
+        for c, data in chunks.items():
+            a, b = c * size - c_start, min((c + 1) * size, self.rec.frame_count) - c_start
+            for n, d in data.items():
+                assert d is not None
+                hs[n][a:b], st[n][a:b], inl[n][a:b] = d["h"], d["s"], d["i"]
+                occl[n][d["oi"]] = d["ov"]
+        t = time.perf_counter()
         with VideoReader(self.rec.video_path) as reader:
-            gen: Iterator[tuple[int, NDArray[np.uint8]]] | None = None
-            kept: list[tuple[int, NDArray[np.uint8]]] = []
-            next_index = -1
-            for c in range(first, last + 1):
-                a, b = c * size, min((c + 1) * size, self.rec.frame_count)
-                data = {n: self.caches[n].load(c) for n in names}
-                missing = [r for r in self.prepared if data[r.reference.name] is None]
-                if missing:
-                    if gen is None or next_index != a:
-                        gen, kept = self._timed(reader.frames(a, self.rec.frame_count)), []
-                    extra = min(ahead, self.rec.frame_count - b)
-                    tail: list[tuple[int, NDArray[np.uint8]]] = []
-                    frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
-                    computed = self._compute(missing, frames, a, b - a, extra)
-                    kept = tail
-                    next_index = b
-                    for n, arrays in computed.items():
-                        self.caches[n].save(c, arrays)
-                        data[n] = arrays
-                else:
-                    cached += 1
-                from_cache += len(names) - len(missing)
-                for n in names:
-                    d = data[n]
-                    assert d is not None
-                    hs[n][a - c_start: b - c_start] = d["h"]
-                    st[n][a - c_start: b - c_start] = d["s"]
-                    inl[n][a - c_start: b - c_start] = d["i"]
-                    occl[n][d["oi"]] = d["ov"]
-                done += b - a
-                if self.progress is not None:
-                    self.progress(done, c_stop - c_start)
             for b in range((first + 1) * size, c_stop, size):
                 self._hand_over(reader, b, c_start, min(b + size, c_stop), hs, st, inl, occl)
+        self.busy_s += time.perf_counter() - t
         sl = slice(f0 - c_start, f1 - c_start)
         return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
                 {n: inl[n][sl] for n in names}, occl, (cached, from_cache))
+
+    def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
+        """Compute ``runs`` in a pool of threads (OpenCV and the decoder release Python's
+        lock); the first error stops the others at their next frame and is raised."""
+        with ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
+            futures = [pool.submit(self._compute_run, run, chunks) for run in runs]
+            try:
+                for future in as_completed(futures):
+                    future.result()
+            except BaseException:
+                self._stop.set()
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+
+    def _compute_run(self, run: list[int], chunks: dict[int, dict[str, Any]]) -> None:
+        """Compute the chunks of ``run`` (consecutive numbers) and cache them, decoding the
+        video once straight through: the frames a chunk looked ahead at start the next."""
+        size, ahead = self.cfg.tracker.chunk_frames, self.cfg.tracker.chunk_lookahead
+        n_frames = self.rec.frame_count
+        t = time.perf_counter()
+        with VideoReader(self.rec.video_path) as reader:
+            gen = self._timed(reader.frames(run[0] * size, n_frames))
+            kept: list[tuple[int, NDArray[np.uint8]]] = []
+            for c in run:
+                a, b = c * size, min((c + 1) * size, n_frames)
+                missing = [r for r in self.prepared if chunks[c][r.reference.name] is None]
+                extra = min(ahead, n_frames - b)
+                tail: list[tuple[int, NDArray[np.uint8]]] = []
+                frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
+                computed = self._compute(missing, frames, a, b - a, extra)
+                kept = tail
+                for n, arrays in computed.items():
+                    self.caches[n].save(c, arrays)
+                    chunks[c][n] = arrays
+                self._report(b - a)
+        with self._lock:
+            self.busy_s += time.perf_counter() - t
+
+    def _report(self, frames: int) -> None:
+        """Count ``frames`` more as done and tell the progress callback (any thread)."""
+        with self._lock:
+            self._done += frames
+            if self.progress is not None:
+                self.progress(self._done, self._total)
 
     def _hand_over(self, reader: VideoReader, b: int, c_start: int, stop: int,
                    hs: dict[str, Array], st: dict[str, NDArray[np.int8]],
@@ -269,7 +318,8 @@ class _Job:
         while True:
             t = time.perf_counter()
             item = next(frames, None)
-            self.decode_s += time.perf_counter() - t
+            with self._lock:
+                self.decode_s += time.perf_counter() - t
             if item is None:
                 return
             yield item
@@ -283,7 +333,7 @@ class _Job:
         scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
 
         def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
-            if self.cancel is not None and self.cancel():
+            if self._stop.is_set() or (self.cancel is not None and self.cancel()):
                 raise CancelledError("cancelled by the user")
             if index < start + count:
                 self._occlusion(refs, index, gray, hs, scores)
@@ -332,6 +382,19 @@ class _Job:
 
 
 Frames = Iterator[tuple[int, NDArray[np.uint8]]]
+
+
+def _runs(chunks: list[int], pieces: int) -> list[list[int]]:
+    """``chunks`` (ascending) as runs of consecutive numbers, cut so that there are at
+    least ``pieces`` runs where there are enough chunks, of nearly equal length."""
+    longest = max(1, -(-len(chunks) // max(1, pieces)))
+    runs: list[list[int]] = []
+    for c in chunks:
+        if runs and c == runs[-1][-1] + 1 and len(runs[-1]) < longest:
+            runs[-1].append(c)
+        else:
+            runs.append([c])
+    return runs
 
 
 def _with_tail(kept: list[tuple[int, NDArray[np.uint8]]], frames: Frames, stop: int,
