@@ -1,7 +1,7 @@
 """Accuracy and speed of gazemap's default mapping beside the naive per-frame-SIFT peer
 and the thesis's chained method.
 
-    python bench/bench_mapping.py [--scenes calm fast crowd walk] [--seed 1] [--out bench_out]
+    python bench/bench_mapping.py [--scenes calm fast crowd walk walk_back] [--seed 1] [--out bench_out]
                                   [--no-naive] [--no-chain] [--no-keyframe]
                                   [--keyframe-only | --speed-only | --no-speed] [--repeats 3]
 
@@ -149,7 +149,7 @@ def _speed_line(ours: list[float], peer: list[float]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenes", nargs="+", default=["calm", "fast", "crowd", "walk"])
+    ap.add_argument("--scenes", nargs="+", default=["calm", "fast", "crowd", "walk", "walk_back"])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     ap.add_argument("--no-naive", action="store_true", help="skip the naive peer's accuracy runs")

@@ -105,7 +105,7 @@ def test_eye_stays_within_35_degrees_of_the_head(render):
         assert truth["eye_in_head_deg"].max() <= 35.0, scene
 
 
-@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk"])
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back"])
 def test_every_scene_renders_with_truth(render, scene):
     rec = render(scene, seconds=1.5, size=(160, 90))
     for name in ("scene.mp4", "gaze.csv", "camera.json", "scene_timestamps.csv", "truth/gaze.csv",
@@ -126,6 +126,13 @@ def test_scene_conditions():
     walk, secs = build_scene("walk", None, 0)
     assert secs >= 60 and walk.path.times[-1] >= 60
     assert len(walk.room.paintings) >= 8
+    back, secs = build_scene("walk_back", None, 0)
+    assert secs >= 60 and back.path.times[-1] >= 60
+    xs = back.path.position(np.array([0.0, secs / 2, secs]))[:, 0]
+    assert xs[0] == xs[2] == 1.0 and xs[1] > 10  # out along the wall and back
+    fifth = [{d.target for d in back.plan if a <= d.start < b}
+             for a, b in ((0, secs / 5), (0.8 * secs, secs))]
+    assert fifth[0] & fifth[1]  # the first and the last fifth look at the same paintings
     crowd, _ = build_scene("crowd", None, 0)
     assert len(crowd.room.people) >= 8
 
@@ -161,7 +168,7 @@ def test_bad_options_and_progress(tmp_path):
     assert calls[-1] == (9, 9)
 
 
-@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk"])
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_eye_limit_and_fixations_over_whole_plans(scene, seed):
     sc, secs = build_scene(scene, None, seed)

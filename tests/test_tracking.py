@@ -137,25 +137,57 @@ def test_registration_keeps_its_corners_where_the_polish_is_off(monkeypatch):
     assert len(state.raw) >= config.min_tracked
 
 
-@pytest.mark.parametrize("corners", [True, False])
-def test_points_seeded_on_something_in_front_are_dropped(monkeypatch, corners):
-    """After a dense alignment the tracked points are seeded on the frame: after the
-    corners' alignment, polished, or where the corners fail (the dense fallback).  Those
-    on a small occluder (too small to spoil the dense alignment) are dropped, as the
-    warped reference does not confirm them (6 of 160 lie on it without the check)."""
-    tracker, prepared = _texture_tracker()
-    if not corners:
-        monkeypatch.setattr(tracker, "_align_corners", lambda *a: False)
-    frame_from_ref = _slanted(0.5)
+def _occluded_texture(frame_from_ref: np.ndarray) -> np.ndarray:
+    """``_texture(512)`` rendered at ``frame_from_ref`` with a small textured blob in front
+    of it at x 380-410, y 200-240 (too small to spoil a dense alignment)."""
     gray = _render(_texture(512), frame_from_ref, (1280, 720))
     noise = np.random.default_rng(7).uniform(0, 255, (40, 30)).astype(np.float32)
     blob = cv2.GaussianBlur(noise, (0, 0), 1.5)
     gray[200:240, 380:410] = np.clip((blob - blob.mean()) * 3 + 120, 0, 255).astype(np.uint8)
+    return gray
+
+
+def _off_the_blob(raw: np.ndarray) -> bool:
+    x, y = raw.reshape(-1, 2).T
+    return len(x) >= 100 and not np.any((x >= 378) & (x < 412) & (y >= 198) & (y < 242))
+
+
+@pytest.mark.parametrize("corners", [True, False])
+def test_points_seeded_on_something_in_front_are_dropped(monkeypatch, corners):
+    """After a dense alignment the tracked points are seeded on the frame: after the
+    corners' alignment, polished, or where the corners fail (the dense fallback).  Those
+    on a small occluder are dropped, as the warped reference does not confirm them (6 of
+    160 lie on it without the check)."""
+    tracker, prepared = _texture_tracker()
+    if not corners:
+        monkeypatch.setattr(tracker, "_align_corners", lambda *a: False)
+    frame_from_ref = _slanted(0.5)
+    gray = _occluded_texture(frame_from_ref)
     state = _State(h=np.linalg.inv(frame_from_ref) @ np.array([[1, 0, 1.5], [0, 1, -1.0], [0, 0, 1.0]]))
     assert tracker._refine(prepared, state, gray, polish=True)
-    x, y = state.raw.reshape(-1, 2).T
-    assert len(x) >= 100
-    assert not np.any((x >= 378) & (x < 412) & (y >= 198) & (y < 242))
+    assert _off_the_blob(state.raw)
+
+
+@pytest.mark.parametrize("path", ["keypoints", "hand-over"])
+def test_points_seeded_without_an_alignment_are_confirmed_too(monkeypatch, path):
+    """A registration whose alignment fails seeds its points from the keypoints'
+    homography, a hand-over from the homography handed over; neither keeps points on
+    something in front of the picture."""
+    tracker, prepared = _texture_tracker()
+    frame_from_ref = _slanted(0.5)
+    gray = _occluded_texture(frame_from_ref)
+    if path == "keypoints":
+        monkeypatch.setattr(tracker, "_refine", lambda *a, **kw: False)
+        ref_pts = np.array([[x, y] for x in range(40, 480, 55) for y in range(40, 480, 55)], np.float64)
+        state = _State()
+        assert tracker._accept(prepared, state, gray, apply(frame_from_ref, ref_pts), ref_pts)
+        seeded = state.raw
+    else:
+        first: list[np.ndarray] = []
+        monkeypatch.setattr(tracker, "_track", lambda s, *a: first.append(s.raw.copy()) or 0)
+        list(tracker.follow_on(prepared, np.linalg.inv(frame_from_ref), [(0, gray), (1, gray)]))
+        seeded = first[0]
+    assert _off_the_blob(seeded)
 
 
 def test_reference_pyramid_samples_where_asked():

@@ -30,7 +30,7 @@ class SynthOptions:
     """Settings of a synthetic recording."""
 
     scene: str = "calm"
-    seconds: float | None = None  # None: the scene's default (20 s; walk 64 s)
+    seconds: float | None = None  # None: the scene's default (20 s; the walks 64 s)
     width: int = 1280
     height: int = 720
     seed: int = 0

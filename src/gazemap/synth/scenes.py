@@ -9,6 +9,8 @@ crowd      a calm viewer while people keep walking between them and the painting
            (one of them the dark night photograph of a rocket launch)
 walk       a walk of >= 60 s along a 24 m wall with eight paintings seen obliquely,
            one of them low in contrast
+walk_back  a walk of >= 60 s along the first 15 m of that wall and back: its first and
+           last fifths see the same paintings, which is what a drift ratio compares
 =========  ==============================================================================
 """
 
@@ -216,42 +218,92 @@ def crowd(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     return Scene("crowd", room, plan, path, exposure_drift=0.05)
 
 
-def walk(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
-    h, length = 3.2, 24.0
-    names = ["astronaut", "coffee", "moon_pale", "chelsea", "rocket", "immunohistochemistry",
-             "camera", "retina"]
-    paintings = tuple(_hang(n, 0, 2.2 + 2.8 * i, float(rng.uniform(0.9, 1.3)), h)
-                      for i, n in enumerate(names))
-    room = Room(length, 7.0, h, paintings, (), seed)
-    # walk from x=1 to x=23 at z=4.5 (2.5 m from the wall) with stops at a few paintings
-    stops = sorted(rng.choice(len(names), size=3, replace=False))
-    times, xz, t, x = [0.0], [[1.0, 4.5]], 0.0, 1.0
-    for i in stops:
-        stop_x = paintings[i].s0 + paintings[i].width / 2
-        t += abs(stop_x - x) / 0.55
-        t_leave = t + float(rng.uniform(3.0, 5.0))
-        times += [t, t_leave]
-        xz += [[stop_x, 4.5], [stop_x, 4.5]]
-        t, x = t_leave, stop_x
-    times.append(max(seconds, t + abs(23.0 - x) / 0.55))
-    xz.append([23.0, 4.5])
-    path = Path(np.array(times), np.array(xz))
-    paint = _painting_targets(rng, room, list(range(len(names))), off_share=0.06)
+WALL = ["astronaut", "coffee", "moon_pale", "chelsea", "rocket", "immunohistochemistry", "camera",
+        "retina"]
+"""The walks' wall, left to right: a painting every 2.8 m along 24 m."""
+WALK_SPEED = 0.55  # m/s
 
-    def targets(k: int, pos: Array) -> Target:
-        """The painting 10..60 deg ahead (oblique), else the one most in front."""
-        centres = np.array([painting_point(room, p, 0.5, 0.5) for p in paintings])
+
+def _wall_room(rng: np.random.Generator, seed: int) -> Room:
+    h = 3.2
+    paintings = tuple(_hang(n, 0, 2.2 + 2.8 * i, float(rng.uniform(0.9, 1.3)), h)
+                      for i, n in enumerate(WALL))
+    return Room(24.0, 7.0, h, paintings, (), seed)
+
+
+def _stop_x(room: Room, i: int) -> float:
+    return room.paintings[i].s0 + room.paintings[i].width / 2
+
+
+def _walk_to(rng: np.random.Generator, stops: list[float], end_x: float, waypoints: list[list[float]]
+             ) -> None:
+    """Walk on from the last waypoint ``[t, x]`` past ``stops`` (x, each a stop of 3-5 s
+    in front of a painting) to ``end_x``, appending the waypoints."""
+    t, x = waypoints[-1]
+    for stop in stops:
+        t += abs(stop - x) / WALK_SPEED
+        t_leave = t + float(rng.uniform(3.0, 5.0))
+        waypoints += [[t, stop], [t_leave, stop]]
+        t, x = t_leave, stop
+    waypoints.append([t + abs(end_x - x) / WALK_SPEED, end_x])
+
+
+def _wall_path(waypoints: list[list[float]], seconds: float) -> Path:
+    """The walk 2.5 m from the wall; its last leg stretched to end at ``seconds``."""
+    w = np.array(waypoints)
+    w[-1, 0] = max(w[-1, 0], seconds)
+    return Path(w[:, 0], np.column_stack([w[:, 1], np.full(len(w), 4.5)]))
+
+
+def _ahead_targets(rng: np.random.Generator, room: Room) -> Targets:
+    """The painting 10..60 deg ahead in the walking direction (oblique), else the one most
+    in front; the direction is the one of the last move between two calls."""
+    paint = _painting_targets(rng, room, list(range(len(room.paintings))), off_share=0.06)
+    centres = np.array([painting_point(room, p, 0.5, 0.5) for p in room.paintings])
+    last = {"x": None, "sign": 1.0}
+
+    def targets(k: int, pos: Array) -> Target:  # noqa: ARG001
+        if last["x"] is not None and abs(pos[0] - last["x"]) > 1e-3:
+            last["sign"] = float(np.sign(pos[0] - last["x"]))
+        last["x"] = pos[0]
         yaw, _ = yaw_pitch(centres - pos)
-        ahead = np.nonzero((np.degrees(yaw) > 10) & (np.degrees(yaw) < 60))[0]
+        deg = np.degrees(yaw) * last["sign"]
+        ahead = np.nonzero((deg > 10) & (deg < 60))[0]
+        if last["sign"] < 0:
+            ahead = ahead[::-1]  # the nearest ahead first
         idx = int(ahead[0]) if ahead.size and rng.random() < 0.7 else int(np.argmin(np.abs(yaw)))
         return paint(idx)
 
-    plan = _plan(rng, room, path, seconds, targets, (2.0, 3.5), (50.0, 90.0))
+    return targets
+
+
+def walk(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    room = _wall_room(rng, seed)
+    # walk from x=1 to x=23 at z=4.5 (2.5 m from the wall) with stops at a few paintings
+    stops = sorted(rng.choice(len(WALL), size=3, replace=False))
+    waypoints = [[0.0, 1.0]]
+    _walk_to(rng, [_stop_x(room, i) for i in stops], 23.0, waypoints)
+    path = _wall_path(waypoints, seconds)
+    plan = _plan(rng, room, path, seconds, _ahead_targets(rng, room), (2.0, 3.5), (50.0, 90.0))
     return Scene("walk", room, plan, path, exposure_drift=0.08)
 
 
+def walk_back(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    """Along the walk's wall to x=15 and back, stopping once each way: the first and the
+    last fifth see the same paintings from alike distances, so their errors compare."""
+    room = _wall_room(rng, seed)
+    out, back = (_stop_x(room, int(i)) for i in rng.choice(5, size=2, replace=False))
+    waypoints = [[0.0, 1.0]]
+    _walk_to(rng, [out], 15.0, waypoints)
+    waypoints.append([waypoints[-1][0] + 1.5, 15.0])  # turning round
+    _walk_to(rng, [back], 1.0, waypoints)
+    path = _wall_path(waypoints, seconds)
+    plan = _plan(rng, room, path, seconds, _ahead_targets(rng, room), (2.0, 3.5), (50.0, 90.0))
+    return Scene("walk_back", room, plan, path, exposure_drift=0.08)
+
+
 SCENES: dict[str, Callable[[np.random.Generator, float, int], Scene]] = {
-    "calm": calm, "fast": fast, "crowd": crowd, "walk": walk,
+    "calm": calm, "fast": fast, "crowd": crowd, "walk": walk, "walk_back": walk_back,
 }
 
 
@@ -259,7 +311,7 @@ def scene_names() -> list[str]:
     return list(SCENES)
 
 
-DEFAULT_SECONDS = {"calm": 20.0, "fast": 20.0, "crowd": 20.0, "walk": 64.0}
+DEFAULT_SECONDS = {"calm": 20.0, "fast": 20.0, "crowd": 20.0, "walk": 64.0, "walk_back": 64.0}
 
 
 def build_scene(name: str, seconds: float | None, seed: int) -> tuple[Scene, float]:

@@ -366,7 +366,7 @@ class AnchorTracker:
         for index, frame in frames:
             gray = np.ascontiguousarray(frame)
             if prev is None:
-                self._seed(ref, s, gray)
+                self._seed_confirmed(ref, s, gray)
                 s.origin, s.origin_gray = s.raw.copy(), gray
                 prev = gray
                 continue
@@ -554,7 +554,9 @@ class AnchorTracker:
 
     def _accept(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                 frame_pts: Array, ref_pts: Array) -> Estimate:
-        """Estimate ``ref_from_undistorted`` from matches; on success take it and seed."""
+        """Estimate ``ref_from_undistorted`` from matches; on success take it, align the
+        reference from it (:meth:`_refine`), and seed the tracked points from the alignment,
+        or, where it fails, from the keypoints' homography (those the reference confirms)."""
         cfg = self.cfg
         if len(frame_pts) < cfg.min_inliers:
             return Estimate(None, 0, len(frame_pts), "too few matches")
@@ -567,7 +569,7 @@ class AnchorTracker:
         if est:
             s.h, s.since_anchor = est.h, 0
             if not self._refine(ref, s, gray, polish=self.cfg.polish):
-                self._seed(ref, s, gray)
+                self._seed_confirmed(ref, s, gray)
             s.origin, s.origin_gray = s.raw.copy(), gray
         return est
 
