@@ -260,16 +260,18 @@ def _ahead_targets(rng: np.random.Generator, room: Room) -> Targets:
     in front; the direction is the one of the last move between two calls."""
     paint = _painting_targets(rng, room, list(range(len(room.paintings))), off_share=0.06)
     centres = np.array([painting_point(room, p, 0.5, 0.5) for p in room.paintings])
-    last = {"x": None, "sign": 1.0}
+    last_x: float | None = None
+    sign = 1.0
 
     def targets(k: int, pos: Array) -> Target:  # noqa: ARG001
-        if last["x"] is not None and abs(pos[0] - last["x"]) > 1e-3:
-            last["sign"] = float(np.sign(pos[0] - last["x"]))
-        last["x"] = pos[0]
+        nonlocal last_x, sign
+        if last_x is not None and abs(pos[0] - last_x) > 1e-3:
+            sign = float(np.sign(pos[0] - last_x))
+        last_x = float(pos[0])
         yaw, _ = yaw_pitch(centres - pos)
-        deg = np.degrees(yaw) * last["sign"]
+        deg = np.degrees(yaw) * sign
         ahead = np.nonzero((deg > 10) & (deg < 60))[0]
-        if last["sign"] < 0:
+        if sign < 0:
             ahead = ahead[::-1]  # the nearest ahead first
         idx = int(ahead[0]) if ahead.size and rng.random() < 0.7 else int(np.argmin(np.abs(yaw)))
         return paint(idx)
