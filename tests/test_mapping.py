@@ -301,19 +301,24 @@ def _chunked(workers: int):
 
 def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_path):
     """90 frames in chunks of 20, computed by three threads, each decoding its own runs
-    of chunks: the same results as one thread computing them in order; all are cached."""
+    of chunks: the same results as one thread computing them in order; all are cached.
+    Progress counts each frame once as it is done, whichever thread did it."""
     rec, refs = open_recording(small), _refs(small)
     one = map_recording(rec, refs, config=_chunked(1))
-    threads = set()
+    calls: list[tuple[int, int, str]] = []
     many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path,
-                         progress=lambda done, total: threads.add(threading.current_thread().name))
-    assert many.run["workers"] == 3 and len({t for t in threads if t.startswith("gazemap")}) >= 2
+                         progress=lambda done, total: calls.append((done, total,
+                                                                    threading.current_thread().name)))
+    assert many.run["workers"] == 3 and len({t for *_, t in calls if t.startswith("gazemap")}) >= 2
+    assert [(d, t) for d, t, _ in calls] == [(d, 90) for d in range(1, 91)]
     pd.testing.assert_frame_equal(one.gaze, many.gaze)
     for r in refs:
         pd.testing.assert_frame_equal(one.homographies[r.name], many.homographies[r.name])
     assert len(list(tmp_path.rglob("chunk_*.npz"))) == 5 * len(refs)
-    again = map_recording(rec, refs, config=_chunked(1), cache_dir=tmp_path)  # workers: not in the key
-    assert again.run["chunks_from_cache"] == 5
+    calls.clear()
+    again = map_recording(rec, refs, config=_chunked(1), cache_dir=tmp_path,  # workers: not in the key
+                          progress=lambda done, total: calls.append((done, total, "")))
+    assert again.run["chunks_from_cache"] == 5 and calls == [(90, 90, "")]
     pd.testing.assert_frame_equal(one.gaze, again.gaze)
 
 

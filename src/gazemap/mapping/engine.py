@@ -279,12 +279,12 @@ class _Job:
                 for n, arrays in computed.items():
                     self.caches[n].save(c, arrays)
                     chunks[c][n] = arrays
-                self._report(b - a)
         with self._lock:
             self.busy_s += time.perf_counter() - t
 
     def _report(self, frames: int) -> None:
-        """Count ``frames`` more as done and tell the progress callback (any thread)."""
+        """Count ``frames`` more as done and tell the progress callback (from any thread;
+        once per frame computed)."""
         with self._lock:
             self._done += frames
             if self.progress is not None:
@@ -331,12 +331,17 @@ class _Job:
         followed back into its last frames, as it would be inside a chunk."""
         names = [r.reference.name for r in refs]
         scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
+        newest = start - 1
 
         def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
+            nonlocal newest
             if self._stop.is_set() or (self.cancel is not None and self.cancel()):
                 raise CancelledError("cancelled by the user")
             if index < start + count:
                 self._occlusion(refs, index, gray, hs, scores)
+                if index > newest:  # not a frame filled in backwards, counted before
+                    newest = index
+                    self._report(1)
 
         tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker)
         res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
