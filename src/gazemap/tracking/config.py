@@ -23,8 +23,11 @@ class TrackerConfig:
     """Scale of the frame for whole-frame searches; SIFT at 640x360 costs a quarter (ratio)."""
     ratio: float = 0.8
     """Lowe's ratio test on RootSIFT distances (ratio)."""
-    sift_contrast: float = 0.02
-    """SIFT contrast threshold; half of Lowe's 0.04 keeps dark, flat paintings (ratio)."""
+    sift_contrast: float = 0.01
+    """SIFT contrast threshold, for references and searches alike; a quarter of Lowe's
+    0.04 keeps dark, flat and pale paintings: at 0.02 the walk_back scene's pale moon gave
+    95 keypoints and a window around the gaze on it 5-50, too few to register it at 48
+    degrees (seed 2 located 91.8 %, 98.0 % at 0.01) (ratio)."""
     orb_features: int = 3000
     """ORB keypoints per frame for the fast whole-frame search (count); 2000 made the walk
     a quarter faster but lost the held-aside fast clip 2.5 % of its located samples."""
