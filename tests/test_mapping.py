@@ -345,7 +345,8 @@ def test_an_error_in_one_thread_stops_the_others_and_is_raised(small, tmp_path, 
     assert not list(tmp_path.rglob("chunk_*.npz"))
 
 
-def test_cancel_stops_every_thread(small, tmp_path):
+def test_cancel_in_threads_stops_cleanly(small, tmp_path):
+    """Cancelled from the worker threads: raised to the caller, nothing cached."""
     with pytest.raises(CancelledError):
         map_recording(open_recording(small), _refs(small)[:1], cancel=lambda: True,
                       config=_chunked(3), cache_dir=tmp_path)

@@ -186,7 +186,7 @@ class _Job:
         self.busy_s = 0.0  # time spent computing chunks, summed over threads
         self.workers = config.workers or min(4, os.cpu_count() or 1)
         self._lock, self._stop = threading.Lock(), threading.Event()
-        self._done, self._total = 0, 0
+        self._done = self._total = 0  # frames done and to do (progress)
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
@@ -213,26 +213,27 @@ class _Job:
         size = self.cfg.tracker.chunk_frames
         names = [r.reference.name for r in self.prepared]
         first, last = f0 // size, (f1 - 1) // size
-        c_start, c_stop = first * size, min((last + 1) * size, self.rec.frame_count)
+        c_start, c_stop = self._span(first)[0], self._span(last)[1]
         chunks = {c: {n: self.caches[n].load(c) for n in names} for c in range(first, last + 1)}
         todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
         cached = len(chunks) - len(todo)
         from_cache = sum(d is not None for data in chunks.values() for d in data.values())
         self._done, self._total = 0, c_stop - c_start
         if cached:
-            self._report(sum(min(size, self.rec.frame_count - c * size) for c in chunks if c not in todo))
-        runs = _runs(todo, 1 if self.workers == 1 else 2 * self.workers)
-        if len(runs) <= 1 or self.workers == 1:
+            self._report(sum(stop - a for a, stop in (self._span(c) for c in chunks if c not in todo)))
+        threaded = self.workers > 1
+        runs = _runs(todo, 2 * self.workers if threaded else 1)
+        if threaded and len(runs) > 1:
+            self._in_threads(runs, chunks)
+        else:
             for run in runs:
                 self._compute_run(run, chunks)
-        else:
-            self._in_threads(runs, chunks)
         hs = {n: np.full((c_stop - c_start, 3, 3), np.nan) for n in names}
         st = {n: np.zeros(c_stop - c_start, np.int8) for n in names}
         inl = {n: np.zeros(c_stop - c_start, np.int32) for n in names}
         occl = {n: np.full(len(self.rec.gaze), np.nan) for n in names}
         for c, data in chunks.items():
-            a, b = c * size - c_start, min((c + 1) * size, self.rec.frame_count) - c_start
+            a, b = (i - c_start for i in self._span(c))
             for n, d in data.items():
                 assert d is not None
                 hs[n][a:b], st[n][a:b], inl[n][a:b] = d["h"], d["s"], d["i"]
@@ -262,14 +263,13 @@ class _Job:
     def _compute_run(self, run: list[int], chunks: dict[int, dict[str, Any]]) -> None:
         """Compute the chunks of ``run`` (consecutive numbers) and cache them, decoding the
         video once straight through: the frames a chunk looked ahead at start the next."""
-        size, ahead = self.cfg.tracker.chunk_frames, self.cfg.tracker.chunk_lookahead
-        n_frames = self.rec.frame_count
+        ahead, n_frames = self.cfg.tracker.chunk_lookahead, self.rec.frame_count
         t = time.perf_counter()
         with VideoReader(self.rec.video_path) as reader:
-            gen = self._timed(reader.frames(run[0] * size, n_frames))
+            gen = self._timed(reader.frames(self._span(run[0])[0], n_frames))
             kept: list[tuple[int, NDArray[np.uint8]]] = []
             for c in run:
-                a, b = c * size, min((c + 1) * size, n_frames)
+                a, b = self._span(c)
                 missing = [r for r in self.prepared if chunks[c][r.reference.name] is None]
                 extra = min(ahead, n_frames - b)
                 tail: list[tuple[int, NDArray[np.uint8]]] = []
@@ -281,6 +281,11 @@ class _Job:
                     chunks[c][n] = arrays
         with self._lock:
             self.busy_s += time.perf_counter() - t
+
+    def _span(self, c: int) -> tuple[int, int]:
+        """First and stop frame of chunk ``c``."""
+        size = self.cfg.tracker.chunk_frames
+        return c * size, min((c + 1) * size, self.rec.frame_count)
 
     def _report(self, frames: int) -> None:
         """Count ``frames`` more as done and tell the progress callback (from any thread;

@@ -293,11 +293,12 @@ def walk(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
 def walk_back(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     """Along the walk's wall to x=15 and back, stopping once each way: the first and the
     last fifth see the same paintings from alike distances, so their errors compare."""
-    room = _wall_room(rng, seed)
-    out, back = (_stop_x(room, int(i)) for i in rng.choice(5, size=2, replace=False))
+    room, turn = _wall_room(rng, seed), 15.0
+    before = [i for i in range(len(WALL)) if _stop_x(room, i) < turn]
+    out, back = (_stop_x(room, before[i]) for i in rng.choice(len(before), size=2, replace=False))
     waypoints = [[0.0, 1.0]]
-    _walk_to(rng, [out], 15.0, waypoints)
-    waypoints.append([waypoints[-1][0] + 1.5, 15.0])  # turning round
+    _walk_to(rng, [out], turn, waypoints)
+    waypoints.append([waypoints[-1][0] + 1.5, turn])  # turning round
     _walk_to(rng, [back], 1.0, waypoints)
     path = _wall_path(waypoints, seconds)
     plan = _plan(rng, room, path, seconds, _ahead_targets(rng, room), (2.0, 3.5), (50.0, 90.0))

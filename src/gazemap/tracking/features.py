@@ -31,11 +31,11 @@ def _rootsift(desc: NDArray[np.float32]) -> NDArray[np.float32]:
     return np.sqrt(desc).astype(np.float32)
 
 
-def detect(gray: NDArray[np.uint8], n_features: int, mask: NDArray[np.uint8] | None = None,
-           scale: float = 1.0, contrast: float = 0.02) -> Features:
+def detect(gray: NDArray[np.uint8], n_features: int, mask: NDArray[np.uint8] | None,
+           scale: float, contrast: float) -> Features:
     """RootSIFT features of ``gray``; ``scale`` < 1 detects on a reduced copy and reports
-    positions in the original image's pixels.  ``contrast`` is SIFT's contrast threshold;
-    half of Lowe's 0.04 keeps the features of dark and low-contrast paintings."""
+    positions in the original image's pixels.  ``contrast`` is SIFT's contrast threshold
+    (``TrackerConfig.sift_contrast``)."""
     img, m = gray, mask
     if scale != 1.0:
         size = (max(8, int(round(gray.shape[1] * scale))), max(8, int(round(gray.shape[0] * scale))))
