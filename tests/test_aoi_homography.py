@@ -102,6 +102,23 @@ def test_gaze_is_blended_from_the_frames_around_it():
     assert np.isnan(out[2]).all()  # nearer frame 4 is not located
 
 
+def test_gaze_at_the_edge_of_a_located_run_follows_its_outermost_frames():
+    # frame k translates by (10 k, 0) at times 0.1 k; frames 1 and 4 are not located.  A
+    # sample 70 % of the way from frame 1 to 2 lies before the run 2..3: it moves on the
+    # line through frames 3 and 2 (17, not frame 2's 20); one 20 % past frame 3 on the
+    # line through 2 and 3 (32).  Without frame times the nearer frame is taken.
+    hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(6)])
+    hs[[1, 4]] = np.nan
+    times = 0.1 * np.arange(6)
+    und = np.array([[100.0, 50.0]] * 3)
+    i0, i1, w = np.array([1, 3, 1]), np.array([2, 4, 2]), np.array([0.7, 0.2, 0.3])
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    np.testing.assert_allclose(out[:2], [[117.0, 50.0], [132.0, 50.0]])
+    assert np.isnan(out[2]).all()  # nearer the frame that is not located
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool))
+    np.testing.assert_allclose(out[:2], [[120.0, 50.0], [130.0, 50.0]])
+
+
 def test_gaze_follows_the_cubic_through_four_frames():
     # frame k at uneven times t_k is shifted by x(t_k) = 5 + 40 t - 30 t^2 + 80 t^3: a cubic,
     # so the four frames around a sample give its exact shift; a missing outer frame

@@ -436,7 +436,10 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     outer neighbours are all located is placed on the cubic through the four positions
     at their times: the head accelerates within a frame interval (a walk's bob, ~4 Hz),
     which the straight line between two frames misses by a few tenths of a pixel.
-    Elsewhere the two frames are blended linearly, or the nearer one is taken."""
+    Elsewhere the two frames are blended linearly.  Where only the nearer one is located,
+    a sample at the edge of a located run, it is moved on along the run's two outermost
+    frames (with ``frame_times``; else the nearer frame is taken): on the fast scenes
+    (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 -> 0.458 / 0.548 / 0.466 / 0.923 %."""
     n = len(und)
     out = np.full((n, 2), np.nan)
     last = len(h_frames) - 1
@@ -450,6 +453,9 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     only1 = ok1 & ~ok0 & (w >= 0.5)
     out[only0], out[only1] = p0[only0], p1[only1]
     if frame_times is not None:
+        t_all = (1 - w) * frame_times[k0 + f0] + w * frame_times[k1 + f0]
+        _extrapolate_edges(out, h_frames, f0, k0, only0, -1, und, t_all, frame_times)
+        _extrapolate_edges(out, h_frames, f0, k1, only1, 1, und, t_all, frame_times)
         cubic = both & (k1 == k0 + 1) & (k0 >= 1) & (k1 < last)
         idx = np.nonzero(cubic)[0]
         before = _apply_each(h_frames[k0[idx] - 1], und[idx])
@@ -463,6 +469,24 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t), nodes)
     out[~in_section] = np.nan
     return out
+
+
+def _extrapolate_edges(out: Array, h_frames: Array, f0: int, k: NDArray[np.intp],
+                       edge: NDArray[np.bool_], inward: int, und: Array, t: Array,
+                       frame_times: Array) -> None:
+    """Place samples at the edge of a located run (``edge``: the frame beyond them is not
+    located) on the line through the run's two outermost frames, ``k`` and ``k + inward``,
+    instead of at frame ``k``'s position: in a turn the picture moves up to half a frame
+    interval's motion (tens of pixels) between frame ``k`` and such a sample."""
+    idx = np.nonzero(edge & (k + inward >= 0) & (k + inward < len(h_frames)))[0]
+    if not idx.size:
+        return
+    inner = _apply_each(h_frames[k[idx] + inward], und[idx])
+    fin = np.isfinite(inner).all(axis=1)
+    idx, inner = idx[fin], inner[fin]
+    t_edge, t_inner = frame_times[k[idx] + f0], frame_times[k[idx] + inward + f0]
+    s = (t[idx] - t_edge) / (t_edge - t_inner)  # frames k + inward, k at s = -1, 0
+    out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:
