@@ -439,7 +439,7 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     Elsewhere the two frames are blended linearly.  Where only the nearer one is located,
     a sample at the edge of a located run, it is moved on along the run's two outermost
     frames (with ``frame_times``; else the nearer frame is taken): on the fast scenes
-    (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 -> 0.458 / 0.548 / 0.466 / 0.923 %."""
+    (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 -> 0.458 / 0.547 / 0.466 / 0.923 %."""
     n = len(und)
     out = np.full((n, 2), np.nan)
     last = len(h_frames) - 1
