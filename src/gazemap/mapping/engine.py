@@ -453,9 +453,10 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     only1 = ok1 & ~ok0 & (w >= 0.5)
     out[only0], out[only1] = p0[only0], p1[only1]
     if frame_times is not None:
-        t_all = (1 - w) * frame_times[k0 + f0] + w * frame_times[k1 + f0]
-        _extrapolate_edges(out, h_frames, f0, k0, only0, -1, und, t_all, frame_times)
-        _extrapolate_edges(out, h_frames, f0, k1, only1, 1, und, t_all, frame_times)
+        ft = frame_times[f0:f0 + len(h_frames)]  # the section's frames, as h_frames
+        t = (1 - w) * ft[k0] + w * ft[k1]  # each sample's time
+        _extrapolate_edges(out, h_frames, ft, k0, only0, -1, und, t)
+        _extrapolate_edges(out, h_frames, ft, k1, only1, 1, und, t)
         cubic = both & (k1 == k0 + 1) & (k0 >= 1) & (k1 < last)
         idx = np.nonzero(cubic)[0]
         before = _apply_each(h_frames[k0[idx] - 1], und[idx])
@@ -463,17 +464,14 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         fin = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
         idx, before, after = idx[fin], before[fin], after[fin]
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
-        first = k0[idx] - 1 + f0
-        times = frame_times[first[:, None] + np.arange(4)]
-        t = (1 - w[idx]) * times[:, 1] + w[idx] * times[:, 2]
-        out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t), nodes)
+        times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
+        out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t[idx]), nodes)
     out[~in_section] = np.nan
     return out
 
 
-def _extrapolate_edges(out: Array, h_frames: Array, f0: int, k: NDArray[np.intp],
-                       edge: NDArray[np.bool_], inward: int, und: Array, t: Array,
-                       frame_times: Array) -> None:
+def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArray[np.intp],
+                       edge: NDArray[np.bool_], inward: int, und: Array, t: Array) -> None:
     """Place samples at the edge of a located run (``edge``: the frame beyond them is not
     located) on the line through the run's two outermost frames, ``k`` and ``k + inward``,
     instead of at frame ``k``'s position: in a turn the picture moves up to half a frame
@@ -484,7 +482,7 @@ def _extrapolate_edges(out: Array, h_frames: Array, f0: int, k: NDArray[np.intp]
     inner = _apply_each(h_frames[k[idx] + inward], und[idx])
     fin = np.isfinite(inner).all(axis=1)
     idx, inner = idx[fin], inner[fin]
-    t_edge, t_inner = frame_times[k[idx] + f0], frame_times[k[idx] + inward + f0]
+    t_edge, t_inner = frame_times[k[idx]], frame_times[k[idx] + inward]
     s = (t[idx] - t_edge) / (t_edge - t_inner)  # frames k + inward, k at s = -1, 0
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
