@@ -28,6 +28,10 @@ class OcclusionConfig:
     radius: float = 0.025
     """Half-size of the compared patch, as share of the frame width (share); samples are
     weighted by a Gaussian of half that radius around the gaze point."""
+    inner_share: float = 0.5
+    """A second, smaller patch of this share of the radius must correlate too; the lower
+    of the two scores counts, so a person covering the gaze point while the larger patch
+    still shows the picture beside them is caught (share; 0 = larger patch only)."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -59,16 +63,28 @@ class ReferencePyramid:
 def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
                  camera: CameraModel, p: Array, gaze_raw: Array,
                  config: OcclusionConfig = OcclusionConfig()) -> Array:
-    """Similarity (N,) of frame and reference around each raw gaze point; 1 = same."""
-    n = len(gaze_raw)
-    if n == 0:
+    """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
+
+    The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it."""
+    if len(gaze_raw) == 0:
         return np.zeros(0)
-    r = config.radius * camera.width
+    radii = [config.radius * camera.width]
+    if config.inner_share > 0:
+        radii.append(config.inner_share * radii[0])
+    frame_f = frame.astype(np.float32)
+    return np.min([_scores_at(frame_f, ref, ref_from_undistorted, camera, p, gaze_raw, r, config)
+                   for r in radii], axis=0)
+
+
+def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
+               camera: CameraModel, p: Array, gaze_raw: Array, r: float,
+               config: OcclusionConfig) -> Array:
+    """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point."""
+    n = len(gaze_raw)
     g = np.linspace(-r, r, config.grid)
     off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
-    frame_vals = sample_points(frame.astype(np.float32), raw[:, 0], raw[:, 1], border=np.nan)
-    frame_vals = frame_vals.reshape(n, -1)
+    frame_vals = sample_points(frame, raw[:, 0], raw[:, 1], border=np.nan).reshape(n, -1)
     ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
     step = np.linalg.norm(ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, 1:]
                           - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)
