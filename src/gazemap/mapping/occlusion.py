@@ -32,6 +32,11 @@ class OcclusionConfig:
     """A second, smaller patch of this share of the radius must correlate too; the lower
     of the two scores counts, so a person covering the gaze point while the larger patch
     still shows the picture beside them is caught (share; 0 = larger patch only)."""
+    inner_shift: float = 0.0025
+    """Where the inner patch at the gaze point correlates below the threshold, it is also
+    tried this far off in each direction (3 x 3 places) and the best counts: a slightly
+    misregistered or smeared picture matches at one of them, something in front at none
+    (share of the frame width; 0 = at the gaze point only)."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -65,15 +70,25 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
                  config: OcclusionConfig = OcclusionConfig()) -> Array:
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
 
-    The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it."""
+    The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it (the
+    latter the best of its shifted places where it is below the threshold at the gaze)."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
-    radii = [config.radius * camera.width]
-    if config.inner_share > 0:
-        radii.append(config.inner_share * radii[0])
+    r = config.radius * camera.width
     frame_f = frame.astype(np.float32)
-    return np.min([_scores_at(frame_f, ref, ref_from_undistorted, camera, p, gaze_raw, r, config)
-                   for r in radii], axis=0)
+    args = (frame_f, ref, ref_from_undistorted, camera, p)
+    score = _scores_at(*args, gaze_raw, r, config)
+    if config.inner_share <= 0:
+        return score
+    r_in = config.inner_share * r
+    inner = _scores_at(*args, gaze_raw, r_in, config)
+    d = config.inner_shift * camera.width
+    low = np.nonzero(inner < config.threshold)[0]
+    if d > 0 and low.size:
+        shifts = [(a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d) if a or b]
+        shifted = [_scores_at(*args, gaze_raw[low] + s, r_in, config) for s in shifts]
+        inner[low] = np.max([inner[low], *shifted], axis=0)
+    return np.minimum(score, inner)
 
 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
