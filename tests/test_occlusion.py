@@ -20,14 +20,14 @@ def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("inner_share, inner_shift, score", [(0.0, 0.0, 0.520), (0.5, 0.0, 0.199),
-                                                           (0.5, 0.0025, 0.306)])
+                                                           (0.5, 0.0025, 0.290)])
 def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inner_share, inner_shift,
                                                                               score):
     """A flat disk of 10 px radius covers the gaze point; the compared patch is 32 px
     (2.5 % of 1280) to either side.  The whole patch still mostly shows the picture
-    (correlation 0.52, above the 0.35 threshold); its inner half does not (0.20), nor at
-    any of its places 3.2 px off (0.31 at best).  A gaze point away from the disk matches
-    exactly in every case."""
+    (correlation 0.52, above the 0.35 threshold); its inner half does not (0.20), nor with
+    its frame patch 3.2 px off the reference's in any direction (0.29 at best).  A gaze
+    point away from the disk matches exactly in every case."""
     ref, gray, ref_from_frame = _scene()
     cv2.circle(gray, (600, 350), 10, 200, -1)
     camera = CameraModel.ideal(1280, 720)
@@ -41,12 +41,12 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
 
 
 @pytest.mark.parametrize("inner_share, inner_shift, hidden", [(0.0, 0.0, 0), (0.5, 0.0, 15),
-                                                            (0.5, 0.0025, 1)])
+                                                            (0.5, 0.0025, 0)])
 def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inner_share, inner_shift,
                                                                             hidden):
     """The reference's position is 4 px off at 200 gaze points on the picture.  The whole
-    patch still matches everywhere; the inner patch alone would call 15 of them hidden,
-    tried 3.2 px off in each direction only 1."""
+    patch still matches everywhere; the inner patch alone would call 15 of them hidden;
+    with its frame patch also tried 3.2 px off the reference's in each direction, none."""
     ref, gray, ref_from_frame = _scene()
     off = ref_from_frame @ np.array([[1, 0, 4.0], [0, 1, 0], [0, 0, 1]])
     rng = np.random.default_rng(1)

@@ -33,10 +33,10 @@ class OcclusionConfig:
     of the two scores counts, so a person covering the gaze point while the larger patch
     still shows the picture beside them is caught (share; 0 = larger patch only)."""
     inner_shift: float = 0.0025
-    """Where the inner patch at the gaze point correlates below the threshold, it is also
-    tried this far off in each direction (3 x 3 places) and the best counts: a slightly
-    misregistered or smeared picture matches at one of them, something in front at none
-    (share of the frame width; 0 = at the gaze point only)."""
+    """Where the inner patch correlates below the threshold, its frame patch is also taken
+    this far off the reference's in each direction (3 x 3 offsets) and the best counts: a
+    slightly misregistered picture matches at one of them, something in front at none
+    (share of the frame width; 0 = no offsets)."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -71,7 +71,7 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
 
     The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it (the
-    latter the best of its shifted places where it is below the threshold at the gaze)."""
+    latter, where below the threshold, the best over frame patches ``inner_shift`` off)."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
     r = config.radius * camera.width
@@ -83,31 +83,35 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     r_in = config.inner_share * r
     inner = _scores_at(*args, gaze_raw, r_in, config)
     d = config.inner_shift * camera.width
-    low = np.nonzero(inner < config.threshold)[0]
-    if d > 0 and low.size:
-        shifts = [(a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d) if a or b]
-        shifted = [_scores_at(*args, gaze_raw[low] + s, r_in, config) for s in shifts]
-        inner[low] = np.max([inner[low], *shifted], axis=0)
+    if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
+        shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
+        inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts)
     return np.minimum(score, inner)
 
 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
-               camera: CameraModel, p: Array, gaze_raw: Array, r: float,
-               config: OcclusionConfig) -> Array:
-    """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point."""
+               camera: CameraModel, p: Array, gaze_raw: Array, r: float, config: OcclusionConfig,
+               frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),)) -> Array:
+    """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
+    the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
+    reference's."""
     n = len(gaze_raw)
     g = np.linspace(-r, r, config.grid)
     off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
-    frame_vals = sample_points(frame, raw[:, 0], raw[:, 1], border=np.nan).reshape(n, -1)
     ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
     step = np.linalg.norm(ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, 1:]
                           - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)
     scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
     ref_vals = ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
     weight = np.exp(-0.5 * (off ** 2).sum(axis=1) / (0.5 * r) ** 2)
-    return np.array([_similarity(a, b, weight, config)
-                     for a, b in zip(frame_vals, ref_vals, strict=True)])
+    best = np.full(n, -np.inf)
+    for shift in frame_shifts:
+        at = raw + np.asarray(shift)
+        frame_vals = sample_points(frame, at[:, 0], at[:, 1], border=np.nan).reshape(n, -1)
+        best = np.maximum(best, [_similarity(a, b, weight, config)
+                                 for a, b in zip(frame_vals, ref_vals, strict=True)])
+    return best
 
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
