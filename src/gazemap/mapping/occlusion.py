@@ -84,6 +84,8 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     inner = _scores_at(*args, gaze_raw, r_in, config)
     d = config.inner_shift * camera.width
     if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
+        # the centred place is scored again with the others: the reference's pyramid level
+        # follows the scale of the samples scored together
         shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
         inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts)
     return np.minimum(score, inner)
