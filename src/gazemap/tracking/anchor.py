@@ -406,6 +406,8 @@ class AnchorTracker:
                 return TRACKED, tracked
             if self._align_in_place(ref, s, gray):
                 return TRACKED, len(s.raw)
+            if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
+                return TRACKED, tracked
             s.h = None
             s.since_search = cfg.search_max_interval  # search again at once
         if s.h is None and self._search_due(s):
@@ -476,10 +478,10 @@ class AnchorTracker:
         fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
         good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < cfg.fb_max_px)
         self._keep(s, good, nxt)
-        if len(s.raw) < cfg.min_tracked:
+        if len(s.raw) < cfg.min_kept:
             return len(s.raw)
         und = self.camera.undistorted_from_raw(s.raw.reshape(-1, 2), self.p)
-        est, inl = estimate(und, s.ref, cfg.track_ransac_px * self._px, cfg.min_tracked, 0.5)
+        est, inl = estimate(und, s.ref, cfg.track_ransac_px * self._px, cfg.min_kept, 0.5)
         if est:
             est = self._validated(est, ref)
         if not est:

@@ -82,6 +82,10 @@ class TrackerConfig:
     """Corners tracked per reference (count)."""
     min_tracked: int = 24
     """Fewest surviving tracked points before re-registering at once (count)."""
+    min_kept: int = 12
+    """Fewest tracked points (homography inliers) that keep a reference located where its
+    re-registration failed: a small picture half hidden by a person keeps that many
+    (count)."""
     lk_window: int = 21
     """Lucas-Kanade window (px)."""
     lk_levels: int = 4
