@@ -355,3 +355,32 @@ def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snap):
     state.origin, state.origin_gray = state.raw.copy(), gray
     status, _ = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
     assert status == TRACKED and len(snapped) == int(snap)
+
+
+@pytest.mark.parametrize("points, min_kept, status", [(16, 12, TRACKED), (16, 24, LOST), (8, 12, LOST)])
+def test_half_hidden_reference_is_kept_on_its_tracked_points(monkeypatch, points, min_kept, status):
+    """Too few tracked points are left to count as strong (``min_tracked`` 24: a person
+    hides most of the picture), and the re-registration and the alignment both fail.
+    With at least ``min_kept`` of them the reference stays located, at its true pose."""
+    tracker, prepared = _texture_tracker()
+    tracker.cfg = TrackerConfig(min_kept=min_kept)
+    frame_from_ref = FOLLOWED_FRAME_FROM_REF
+    gray = _render(_texture(512), frame_from_ref, (1280, 720))
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    monkeypatch.setattr(tracker, "_anchor", lambda *a: Estimate(None, 0, 0, "too few matches"))
+    monkeypatch.setattr(tracker, "_align_in_place", lambda *a, **kw: False)
+    monkeypatch.setattr(tracker, "_search", lambda *a: Estimate(None, 0, 0, "too few matches"))
+    g = np.linspace(60, 450, 4)
+    ref_pts = np.array([[x, y] for x in g for y in g])[:points]
+    raw = apply(frame_from_ref, ref_pts).astype(np.float32).reshape(-1, 1, 2)
+    state = _State(h=np.linalg.inv(frame_from_ref), raw=raw, ref=ref_pts,
+                   velocity=np.zeros_like(raw), since_anchor=3)
+    found, count = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
+    assert found == status
+    if status == TRACKED:
+        assert count == points
+        q = np.array([[256.0, 256.0]])
+        assert np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q) < 0.05
+    else:
+        assert state.h is None
