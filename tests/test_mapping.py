@@ -390,13 +390,15 @@ def test_people_in_front_are_reported_as_occluded(render):
     on_person = conf & (truth["surface"] == "person") & (truth["hidden_aoi"] != "")
     assert on_person.sum() >= 10
     status = res.gaze["status"][on_person]
-    assert (status == "mapped").mean() <= 0.15  # hardly an AOI hit on a person
     located = status.isin(["mapped", "occluded"])
     assert located.sum() >= 10  # where the painting is located, the person is reported
     # without the check every located one would be a hit; with it most are reported hidden
     assert (status[located] == "occluded").mean() >= 0.65
     on_painting = conf & (truth["aoi"] != "")
     assert (res.gaze["status"][on_painting] == "occluded").mean() <= 0.1
+    assert (res.gaze["status"][on_painting] == "mapped").mean() >= 0.95  # half-hidden ones too
+    hits = (res.gaze["status"] == "mapped") & conf & (res.gaze["aoi"] != "")
+    assert (hits & on_person).sum() <= 0.05 * hits.sum()  # hardly an AOI hit on a person
 
 
 def test_results_do_not_depend_on_what_ran_before(small):
