@@ -15,7 +15,8 @@ Per reference and frame:
    and new corners are seeded from that.  Where that fails, and whenever tracking
    weakens, the frame is registered afresh against the reference's own features
    (RootSIFT, FLANN, ratio test, MAGSAC) in the region where the reference is expected,
-   then aligned the same way.
+   then aligned the same way.  Where both fail while at least ``min_kept`` tracked points
+   hold (someone in front of part of the picture), it stays located on them.
 3. **Search.** A reference that is not located is searched for in the whole frame with
    ORB, and around the gaze point with SIFT, so one that leaves view and comes back is
    found again.  A search is repeated only when the view has moved since the last one
