@@ -462,6 +462,7 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         before = _apply_each(h_frames[k0[idx] - 1], und[idx])
         after = _apply_each(h_frames[k1[idx] + 1], und[idx])
         fin = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
+        fin[fin] = _smooth(before[fin], p0[idx[fin]], p1[idx[fin]], after[fin])
         idx, before, after = idx[fin], before[fin], after[fin]
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
         times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
@@ -485,6 +486,20 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
     t_edge, t_inner = frame_times[k[idx]], frame_times[k[idx] + inward]
     s = (t[idx] - t_edge) / (t_edge - t_inner)  # frames k + inward, k at s = -1, 0
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
+
+
+def _smooth(before: Array, p0: Array, p1: Array, after: Array) -> NDArray[np.bool_]:
+    """Whether four positions (M, 2) of samples, in consecutive frames, move smoothly
+    enough for a cubic through them: neither outer one departs from the straight line
+    through the inner two by more than four of the inner step (plus a pixel, for a view
+    at rest).  A homography off in an outer frame (from a few points bunched in a corner
+    of the picture) can place a gaze point far outside the picture tens of its widths
+    from where the other frames agree, and the cubic through it then swings through the
+    picture between the inner frames: seed-3 calm, two false hits."""
+    step = np.linalg.norm(p1 - p0, axis=1)
+    bound = 4.0 * step + 1.0
+    return ((np.linalg.norm(before - 2 * p0 + p1, axis=1) <= bound)
+            & (np.linalg.norm(after - 2 * p1 + p0, axis=1) <= bound))
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:
