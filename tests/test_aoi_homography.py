@@ -142,17 +142,19 @@ def test_gaze_follows_the_cubic_through_four_frames():
     np.testing.assert_allclose(out[0, 0], 100 + 0.7 * shift(times[2]) + 0.3 * shift(times[3]))
 
 
-def test_an_outer_frame_far_off_its_neighbours_is_left_out_of_the_cubic():
+def test_positions_far_outside_the_reference_are_blended_linearly():
     # frames 0-3 move the view by 10 px each; frame 3's homography puts the gaze point 400
-    # px further on than the straight line (130): the cubic through it would place the
-    # sample halfway between frames 1 and 2 at 115 - 400 / 16 = 90, outside the 110-120
-    # those frames span, so it is blended linearly (115).  30 px off (within four steps
-    # of 10 px) is a head accelerating: the cubic, 115 - 30 / 16.
+    # px further on than the straight line: the cubic would place the sample halfway
+    # between frames 1 and 2 at 115 - 400 / 16 = 90, outside the 110-120 those frames
+    # span.  With a 100 x 100 reference frame 3's x of 530 lies beyond 200 (the picture
+    # grown by its width): the sample is blended linearly (115).  A 300 px wide one
+    # reaches to 600, so the cubic stands.
     times = 0.1 * np.arange(4)
     und = np.array([[100.0, 50.0]])
     i0, i1, w = np.array([1]), np.array([2]), np.array([0.5])
-    for off, expected in ((400.0, 115.0), (30.0, 115.0 - 30.0 / 16)):
-        hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
-        hs[3, 0, 2] += off
-        out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times)
-        np.testing.assert_allclose(out[0], [expected, 50.0])
+    hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
+    hs[3, 0, 2] += 400.0  # frame 3 places the point at x = 530
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
+    np.testing.assert_allclose(out[0], [115.0, 50.0])
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (300, 100))
+    np.testing.assert_allclose(out[0], [90.0, 50.0])

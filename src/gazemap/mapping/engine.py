@@ -428,14 +428,15 @@ def _apply_each(hs: Array, pts: Array) -> Array:
 
 def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
                        w: Array, und: Array, in_section: NDArray[np.bool_],
-                       frame_times: Array | None = None) -> Array:
+                       frame_times: Array | None = None, size: tuple[int, int] | None = None) -> Array:
     """Reference positions (N, 2) of samples, blended from the frames around them; NaN
     where the reference is not located at the sample's time.
 
     With ``frame_times`` (of the whole recording), a sample whose two frames and their
     outer neighbours are all located is placed on the cubic through the four positions
     at their times: the head accelerates within a frame interval (a walk's bob, ~4 Hz),
-    which the straight line between two frames misses by a few tenths of a pixel.
+    which the straight line between two frames misses by a few tenths of a pixel; with
+    the reference's ``size``, only where all four lie near the reference (:func:`_near`).
     Elsewhere the two frames are blended linearly.  Where only the nearer one is located,
     a sample at the edge of a located run, it is moved on along the run's two outermost
     frames (with ``frame_times``; else the nearer frame is taken): on the fast scenes
@@ -462,9 +463,11 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         before = _apply_each(h_frames[k0[idx] - 1], und[idx])
         after = _apply_each(h_frames[k1[idx] + 1], und[idx])
         fin = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
-        fin[fin] = _smooth(before[fin], p0[idx[fin]], p1[idx[fin]], after[fin])
         idx, before, after = idx[fin], before[fin], after[fin]
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
+        if size is not None:
+            near = _near(nodes, size)
+            idx, nodes = idx[near], nodes[near]
         times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
         out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t[idx]), nodes)
     out[~in_section] = np.nan
@@ -488,18 +491,16 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
 
-def _smooth(before: Array, p0: Array, p1: Array, after: Array) -> NDArray[np.bool_]:
-    """Whether four positions (M, 2) of samples, in consecutive frames, move smoothly
-    enough for a cubic through them: neither outer one departs from the straight line
-    through the inner two by more than four of the inner step (plus a pixel, for a view
-    at rest).  A homography off in an outer frame (from a few points bunched in a corner
-    of the picture) can place a gaze point far outside the picture tens of its widths
-    from where the other frames agree, and the cubic through it then swings through the
-    picture between the inner frames: seed-3 calm, two false hits."""
-    step = np.linalg.norm(p1 - p0, axis=1)
-    bound = 4.0 * step + 1.0
-    return ((np.linalg.norm(before - 2 * p0 + p1, axis=1) <= bound)
-            & (np.linalg.norm(after - 2 * p1 + p0, axis=1) <= bound))
+def _near(nodes: Array, size: tuple[int, int]) -> NDArray[np.bool_]:
+    """Which samples' positions (M, K, 2) all lie within a reference of ``size`` (W, H)
+    grown by its own size on every side.  Far outside the picture a homography from a
+    few points bunched in a corner of it extrapolates wildly (seed-3 calm: a gaze point
+    five widths left of the picture placed a hundred widths off in one frame), and the
+    cubic through such a position swings through the picture between the frames around
+    the sample: two false hits."""
+    w, h = size
+    x, y = nodes[..., 0], nodes[..., 1]
+    return ((x >= -w) & (x <= 2 * w) & (y >= -h) & (y <= 2 * h)).all(axis=1)
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:
@@ -527,7 +528,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     near = np.where(w > 0.5, i1, i0)
     per_ref, pos, on = {}, {}, {}
     for r in references:
-        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times)
+        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times, r.size)
         pos[r.name] = xy
         on[r.name] = inside(xy, r.size) & in_mask(r.mask, xy)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,
