@@ -146,8 +146,8 @@ def test_positions_far_outside_the_reference_are_blended_linearly():
     # frames 0-3 move the view by 10 px each; frame 3's homography puts the gaze point 400
     # px further on than the straight line: the cubic would place the sample halfway
     # between frames 1 and 2 at 115 - 400 / 16 = 90, outside the 110-120 those frames
-    # span.  With a 100 x 100 reference frame 3's x of 530 lies beyond 200 (the picture
-    # grown by its width): the sample is blended linearly (115).  A 300 px wide one
+    # span.  With a 100 x 100 reference frame 3's x of 530 lies beyond 400 (the picture
+    # grown by three widths): the sample is blended linearly (115).  A 150 px wide one
     # reaches to 600, so the cubic stands.
     times = 0.1 * np.arange(4)
     und = np.array([[100.0, 50.0]])
@@ -156,5 +156,5 @@ def test_positions_far_outside_the_reference_are_blended_linearly():
     hs[3, 0, 2] += 400.0  # frame 3 places the point at x = 530
     out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
     np.testing.assert_allclose(out[0], [115.0, 50.0])
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (300, 100))
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (150, 100))
     np.testing.assert_allclose(out[0], [90.0, 50.0])

@@ -491,16 +491,20 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
 
-def _near(nodes: Array, size: tuple[int, int]) -> NDArray[np.bool_]:
+def _near(nodes: Array, size: tuple[int, int], reach: float = 3.0) -> NDArray[np.bool_]:
     """Which samples' positions (M, K, 2) all lie within a reference of ``size`` (W, H)
-    grown by its own size on every side.  Far outside the picture a homography from a
-    few points bunched in a corner of it extrapolates wildly (seed-3 calm: a gaze point
-    five widths left of the picture placed a hundred widths off in one frame), and the
-    cubic through such a position swings through the picture between the frames around
-    the sample: two false hits."""
+    grown by ``reach`` times its size on every side.  Far outside the picture a
+    homography from a few points bunched in a corner of it extrapolates wildly (seed-3
+    calm: a gaze point five widths left of the picture placed a hundred widths off in
+    one frame), and the cubic through such a position swings through the picture
+    between the frames around the sample: two false hits.  Within that reach the cubic
+    stands: in a fast turn a gaze point on the picture lies up to about a width and a
+    half off it in the outer frames (one width of reach raised seed-1 fast's p95 0.507
+    -> 0.522 %)."""
     w, h = size
     x, y = nodes[..., 0], nodes[..., 1]
-    return ((x >= -w) & (x <= 2 * w) & (y >= -h) & (y <= 2 * h)).all(axis=1)
+    inside = (x >= -reach * w) & (x <= (1 + reach) * w) & (y >= -reach * h) & (y <= (1 + reach) * h)
+    return inside.all(axis=1)
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:
