@@ -69,6 +69,10 @@ class MapConfig:
     a keyframe (noise, compression and vignetting of the video in it) it made the calm and
     fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
     0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
+    cubic_reach: float = 3.0
+    """A gaze sample is placed on the cubic through its four frames only where all four
+    put it within this many times the reference's size of the reference; elsewhere on the
+    straight line between its two frames (see ``_near``) (reference sizes)."""
     workers: int = 0
     """Threads that compute chunks at once; 0: one per CPU core, at most 4 (count).  The
     results do not depend on it (nor on the cache key): each chunk is computed alike."""
@@ -82,6 +86,8 @@ class MapConfig:
     def __post_init__(self) -> None:
         if self.workers < 0:
             raise ConfigError(f"workers must be 0 (one per core) or more, got {self.workers}")
+        if self.cubic_reach < 0:
+            raise ConfigError(f"cubic_reach must be 0 or more, got {self.cubic_reach}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -428,7 +434,8 @@ def _apply_each(hs: Array, pts: Array) -> Array:
 
 def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
                        w: Array, und: Array, in_section: NDArray[np.bool_],
-                       frame_times: Array | None = None, size: tuple[int, int] | None = None) -> Array:
+                       frame_times: Array | None = None, size: tuple[int, int] | None = None,
+                       reach: float = MapConfig.cubic_reach) -> Array:
     """Reference positions (N, 2) of samples, blended from the frames around them; NaN
     where the reference is not located at the sample's time.
 
@@ -436,7 +443,7 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     outer neighbours are all located is placed on the cubic through the four positions
     at their times: the head accelerates within a frame interval (a walk's bob, ~4 Hz),
     which the straight line between two frames misses by a few tenths of a pixel; with
-    the reference's ``size``, only where all four lie near the reference (:func:`_near`).
+    the reference's ``size``, only where all four lie within ``reach`` of it (:func:`_near`).
     Elsewhere the two frames are blended linearly.  Where only the nearer one is located,
     a sample at the edge of a located run, it is moved on along the run's two outermost
     frames (with ``frame_times``; else the nearer frame is taken): on the fast scenes
@@ -466,7 +473,7 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         idx, before, after = idx[fin], before[fin], after[fin]
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
         if size is not None:
-            near = _near(nodes, size)
+            near = _near(nodes, size, reach)
             idx, nodes = idx[near], nodes[near]
         times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
         out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t[idx]), nodes)
@@ -491,7 +498,7 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
 
-def _near(nodes: Array, size: tuple[int, int], reach: float = 3.0) -> NDArray[np.bool_]:
+def _near(nodes: Array, size: tuple[int, int], reach: float) -> NDArray[np.bool_]:
     """Which samples' positions (M, K, 2) all lie within a reference of ``size`` (W, H)
     grown by ``reach`` times its size on every side.  Far outside the picture a
     homography from a few points bunched in a corner of it extrapolates wildly (seed-3
@@ -532,7 +539,8 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     near = np.where(w > 0.5, i1, i0)
     per_ref, pos, on = {}, {}, {}
     for r in references:
-        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times, r.size)
+        xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times, r.size,
+                                config.cubic_reach)
         pos[r.name] = xy
         on[r.name] = inside(xy, r.size) & in_mask(r.mask, xy)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,
