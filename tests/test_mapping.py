@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from gazemap import open_recording
-from gazemap.errors import CancelledError, ConfigError
+from gazemap.errors import CancelledError, ConfigError, MissingFileError
 from gazemap.mapping import AOI, keyframe_planes, map_keyframe, map_recording, read_result, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
@@ -85,6 +85,18 @@ def test_outputs_and_round_trip(tmp_path, mapped):
         pd.testing.assert_frame_equal(again.homographies[r.name], result.homographies[r.name],
                                       check_dtype=False, rtol=1e-8)
     assert [(a.name, a.reference) for a in again.aois] == [(a.name, a.reference) for a in result.aois]
+
+
+def test_the_package_maps_from_image_paths_as_from_loaded_references(small, mapped, tmp_path):
+    import gazemap
+
+    result, refs = mapped
+    paths = [str(r.path) for r in refs]
+    again = gazemap.map_recording(gazemap.open_recording(small), paths, config=gazemap.MapConfig())
+    assert [r.name for r in again.references] == [r.name for r in refs]
+    pd.testing.assert_frame_equal(again.gaze, result.gaze)
+    with pytest.raises(MissingFileError, match="reference image not found"):
+        gazemap.map_recording(gazemap.open_recording(small), [tmp_path / "absent.png"])
 
 
 def test_section_restricts_the_job(small):

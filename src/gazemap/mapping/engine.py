@@ -14,7 +14,7 @@ import itertools
 import os
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +29,7 @@ from .. import __version__
 from .._imaging import in_mask, inside
 from ..errors import CancelledError, ConfigError
 from ..recording import LOW_CONFIDENCE, Recording
-from ..references import Reference
+from ..references import Reference, load_reference
 from ..tracking.anchor import (
     LOST,
     REGISTERED,
@@ -113,7 +113,7 @@ class MappingResult:
 # ---------------------------------------------------------------------------- main entry
 def map_recording(
     recording: Recording,
-    references: list[Reference],
+    references: Sequence[Reference | str | Path],
     aois: list[AOI] | None = None,
     *,
     config: MapConfig = MapConfig(),
@@ -122,7 +122,8 @@ def map_recording(
     progress: Progress | None = None,
     cancel: Callable[[], bool] | None = None,
 ) -> MappingResult:
-    """Map every gaze sample of ``recording`` onto ``references`` and their AOIs.
+    """Map every gaze sample of ``recording`` onto ``references`` (loaded references, or
+    paths of reference images) and their AOIs.
 
     ``frames`` = (first, stop) restricts the job to a section (stop exclusive); samples
     outside it get status ``outside_video``.  ``cancel`` is polled once per frame; when
@@ -130,17 +131,18 @@ def map_recording(
     """
     if not references:
         raise ConfigError("at least one reference is needed")
-    names = [r.name for r in references]
+    loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
+    names = [r.name for r in loaded]
     if len(set(names)) != len(names):
         raise ConfigError(f"reference names must differ: {', '.join(names)}")
-    aois = list(aois) if aois else [whole_image_aoi(r.name, *r.size) for r in references]
+    aois = list(aois) if aois else [whole_image_aoi(r.name, *r.size) for r in loaded]
     f0, f1 = frames if frames is not None else (0, recording.frame_count)
     if not 0 <= f0 < f1 <= recording.frame_count:
         raise ConfigError(f"section {f0}..{f1 - 1} is outside the video (0..{recording.frame_count - 1})")
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     p = recording.camera.undistorted_camera_matrix(config.balance)
-    prepared = [prepare_reference(r, config.tracker) for r in references]
+    prepared = [prepare_reference(r, config.tracker) for r in loaded]
     timings["reference_features_s"] = time.perf_counter() - t_start
     t = time.perf_counter()
     job = _Job(recording, prepared, p, config, cache_dir, progress, cancel)
@@ -150,7 +152,7 @@ def map_recording(
     timings["decode_s"] = stage * share  # the stage's wall time, split as the threads spent it
     timings["registration_s"] = stage - timings["decode_s"]
     t = time.perf_counter()
-    result = _assemble(recording, references, aois, config, (f0, f1), job.gaze_und, hs, status,
+    result = _assemble(recording, loaded, aois, config, (f0, f1), job.gaze_und, hs, status,
                        inliers, occl)
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
