@@ -384,3 +384,74 @@ def test_half_hidden_reference_is_kept_on_its_tracked_points(monkeypatch, points
         assert np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q) < 0.05
     else:
         assert state.h is None
+
+
+def _blobs(w: int = 384, h: int = 300, seed: int = 2) -> np.ndarray:
+    """A picture of alike bright discs in rows on a dark ground (the coins): its keypoints
+    look alike, so the ratio test rejects most of their matches."""
+    rng = np.random.default_rng(seed)
+    img = np.full((h, w), 40, np.uint8)
+    for y in np.linspace(45, h - 45, 4):
+        for x in np.linspace(40, w - 40, 6):
+            r = int(rng.integers(17, 23))
+            cv2.circle(img, (int(x), int(y)), r, int(rng.integers(170, 230)), -1, cv2.LINE_AA)
+            cv2.circle(img, (int(x), int(y)), r // 2, int(rng.integers(120, 160)), 2, cv2.LINE_AA)
+    return cv2.GaussianBlur(img, (0, 0), 1.0)
+
+
+def _smeared_view(picture: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A 1280x720 frame of a pale, mottled wall with the blobs 192 px wide on it (or not),
+    smeared by 18 px of horizontal motion, and ``frame_from_ref``."""
+    frame_from_ref = np.array([[0.5, 0.004, 760.0], [-0.003, 0.5, 230.0], [0.0, 0.0, 1.0]])
+    wall = cv2.resize(np.random.default_rng(5).uniform(120, 180, (9, 16)).astype(np.float32),
+                      (1280, 720), interpolation=cv2.INTER_CUBIC).astype(np.uint8)
+    gray = wall
+    if picture:
+        ref = _blobs()
+        big = _render(ref, frame_from_ref, (1280, 720))
+        white = np.full(ref.shape, 255, np.uint8)
+        inside = _render(white, frame_from_ref, (1280, 720)).astype(np.float32) / 255
+        gray = (big * inside + wall * (1 - inside)).astype(np.uint8)
+    return cv2.filter2D(gray, -1, np.full((1, 18), 1 / 18, np.float32)), frame_from_ref
+
+
+@pytest.mark.parametrize("picture", [True, False])
+def test_a_smeared_picture_of_alike_blobs_is_found_as_a_whole(picture):
+    """Where SIFT around the gaze finds too few consistent matches (alike blobs, smeared by
+    a turn), the reference is looked for as a whole picture: found at its true pose where
+    it is, and not found on the bare wall."""
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    gray, frame_from_ref = _smeared_view(picture)
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    tracker.gate.step = np.array([-27.0, 0.0])  # the view moved 27 px since the last frame
+    gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
+    state = _State()
+    by_keypoints = tracker._register(prepared, state, gray, _Searches(tracker, gray, gaze).window())
+    assert not by_keypoints and state.h is None
+    found = tracker._find_whole(prepared, state, gray, gaze)
+    assert bool(found) == picture and (state.h is not None) == picture
+    if picture:
+        corners = np.array([[0.0, 0.0], [384.0, 0.0], [384.0, 300.0], [0.0, 300.0], [192.0, 150.0]])
+        err = np.linalg.norm(apply(state.h, apply(frame_from_ref, corners)) - corners, axis=1)
+        assert err.max() < 0.01 * 384
+
+
+@pytest.mark.parametrize("step, searched", [(-27.0, True), (-6.0, False)])
+def test_the_whole_picture_search_is_made_only_in_a_smeared_view(monkeypatch, step, searched):
+    """In a sharp view SIFT finds what can be found; the costlier whole-picture search is
+    made where the view moves by ``whole_min_motion`` or more per frame."""
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    gray, frame_from_ref = _smeared_view(True)
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    tracker.gate.step = np.array([step, 0.0])
+    calls = []
+    monkeypatch.setattr(tracker, "_find_whole", lambda *a: calls.append(a) or Estimate(None, 0, 0, "x"))
+    gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
+    tracker._search(prepared, _State(), gray, _Searches(tracker, gray, gaze))
+    assert len(calls) == int(searched)

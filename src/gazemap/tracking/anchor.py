@@ -133,6 +133,17 @@ def _match_levels(img: NDArray[np.uint8], like: NDArray[np.uint8],
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def _correlation(a: NDArray[np.uint8], b: NDArray[np.uint8], xs: NDArray[np.intp], ys: NDArray[np.intp],
+                 dx: int, dy: int) -> float:
+    """Normalized correlation of ``a`` at pixels (xs, ys) with ``b`` at (xs + dx, ys + dy)."""
+    x2, y2 = xs + dx, ys + dy
+    ok = (x2 >= 0) & (x2 < b.shape[1]) & (y2 >= 0) & (y2 < b.shape[0])
+    u = a[ys[ok], xs[ok]].astype(np.float64)
+    v = b[y2[ok], x2[ok]].astype(np.float64)
+    u, v = u - u.mean(), v - v.mean()
+    return float((u * v).sum() / max(np.sqrt((u * u).sum() * (v * v).sum()), 1e-9))
+
+
 def _highpass(img: NDArray[np.uint8], sigma: float) -> NDArray[np.uint8]:
     """``img`` less its Gaussian blur of ``sigma`` px, around grey 128: fine detail without
     the shading."""
@@ -154,6 +165,7 @@ class MotionGate:
 
     def __init__(self, width: int, height: int, grid: int = 8):
         self.total = 0.0
+        self.step = np.zeros(2)  # the view's motion since the previous frame (px, a vector)
         self.sharpness = 0.0
         self.small: NDArray[np.uint8] | None = None
         self._size = (max(16, width // 4), max(16, height // 4))
@@ -182,10 +194,12 @@ class MotionGate:
                                                   winSize=(15, 15), maxLevel=3)
             ok = ok.ravel().astype(bool)
             if ok.sum() >= 10:
-                d = np.linalg.norm((nxt - self._pts).reshape(-1, 2)[ok], axis=1)
-                self.total += float(np.median(d)) * 4.0
+                v = (nxt - self._pts).reshape(-1, 2)[ok]
+                self.total += float(np.median(np.linalg.norm(v, axis=1))) * 4.0
+                self.step = np.median(v, axis=0) * 4.0
             else:
                 self.total += self._jump
+                self.step = np.zeros(2)
         self._prev = small
 
 
@@ -244,6 +258,10 @@ class _Searches:
         self._t, self._gray, self._gaze = tracker, gray, gaze
         self._orb: tuple[Array, NDArray[np.uint8]] | None = None
         self._window: Features | None = None
+
+    @property
+    def gaze(self) -> Array | None:
+        return self._gaze
 
     def orb(self) -> tuple[Array, NDArray[np.uint8]]:
         if self._orb is None:
@@ -450,7 +468,105 @@ class AnchorTracker:
             return est
         s.since_window, s.motion_at_window = 0, self.gate.total
         s.view_at_window = self.gate.small
-        return self._register(ref, s, gray, window)
+        est = self._register(ref, s, gray, window)
+        smeared = np.hypot(*self.gate.step) >= cfg.whole_min_motion * self.camera.width
+        if est or not cfg.whole_search or not smeared or search.gaze is None:
+            return est
+        return self._find_whole(ref, s, gray, search.gaze) or est
+
+    def _find_whole(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                    gaze: Array) -> Estimate:
+        """Find the reference as a whole picture around the gaze where its keypoints fail
+        (alike blobs that the ratio test rejects, a smear): the reference, smeared along the
+        view's motion, is matched as a template at the sizes of ``whole_widths``, and the
+        best place is aligned to the frame as in backfill (:meth:`_whole_aligned`)."""
+        smears: list[Array | None] = [self.gate.step * share
+                                      for share in sorted(self.cfg.blur_shares, reverse=True)]
+        for h in self._whole_candidates(ref, gray, gaze):
+            if not self._validated(Estimate(h, 4, 4), ref):
+                continue
+            for blur in smears + [None]:
+                if self._whole_aligned(ref, s, gray, h, blur):
+                    assert s.h is not None
+                    s.since_anchor = 0
+                    s.origin, s.origin_gray = s.raw.copy(), gray
+                    return Estimate(s.h, len(s.raw), len(s.raw))
+        s.h = None
+        return Estimate(None, 0, 0, "not found as a whole picture")
+
+    def _whole_aligned(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], h: Array,
+                       blur: Array | None) -> bool:
+        """Align the reference from ``h`` (smeared by ``blur``), again from each result
+        (``whole_passes``), and keep it only where it is pinned down: the frame correlates
+        with it by ``blur_min_correlation`` and, shifted by a tenth of its size, by no more
+        than ``whole_max_shifted`` of that."""
+        s.h = h
+        if not self._refine(ref, s, gray, levels=3, blur=blur):
+            return False
+        for _ in range(self.cfg.whole_passes):  # each pass starts closer: more precise
+            before = (s.h, s.raw, s.ref, s.velocity)
+            if not self._refine(ref, s, gray, levels=3, blur=blur):
+                s.h, s.raw, s.ref, s.velocity = before
+        assert s.h is not None
+        peak, shifted = self._distinctness(ref, s.h, gray, blur)
+        return peak >= self.cfg.blur_min_correlation and shifted <= self.cfg.whole_max_shifted * peak
+
+    def _distinctness(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8],
+                      blur: Array | None) -> tuple[float, float]:
+        """Correlation of the frame with the reference warped by ``h`` (smeared by
+        ``blur``), and the highest with it shifted by a tenth of its size up, down, left or
+        right."""
+        view = self._warp_reference(ref, h, gray)
+        if view is None:
+            return 0.0, 1.0
+        _, crop, warped, inside, _, _ = view
+        if blur is not None and np.hypot(*blur) >= 2.0:
+            warped = cv2.filter2D(warped, -1, _line_kernel(blur))
+            inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
+        ys, xs = np.nonzero(inside)
+        if len(xs) < 400:
+            return 0.0, 1.0
+        d = max(2, int(0.1 * min(np.ptp(xs), np.ptp(ys))))
+        shifts = ((d, 0), (-d, 0), (0, d), (0, -d))
+        shifted = [_correlation(warped, crop, xs, ys, dx, dy) for dx, dy in shifts]
+        return _correlation(warped, crop, xs, ys, 0, 0), max(shifted)
+
+    def _whole_candidates(self, ref: PreparedReference, gray: NDArray[np.uint8],
+                          gaze: Array) -> list[Array]:
+        """``ref_from_undistorted`` of the places around the gaze where the reference, seen
+        upright, fits best as a template (``whole_candidates`` of them, best first)."""
+        cfg, cam = self.cfg, self.camera
+        half, scale = 0.5 * cfg.whole_window * cam.width, cfg.whole_scale
+        x0, y0 = int(max(0, gaze[0] - half)), int(max(0, gaze[1] - half))
+        x1, y1 = int(min(cam.width, gaze[0] + half)), int(min(cam.height, gaze[1] + half))
+        if x1 - x0 < 32 or y1 - y0 < 32:
+            return []
+        win = cv2.resize(gray[y0:y1, x0:x1], None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        rw, rh = ref.reference.size
+        smear = self.gate.step * scale * 0.5  # about the middle of the exposures' smear
+        found = []
+        for width in np.geomspace(*cfg.whole_widths, cfg.whole_sizes) * cam.width * scale:
+            tw, th = int(round(width)), int(round(width * rh / rw))
+            if tw >= win.shape[1] or th >= win.shape[0] or min(tw, th) < 8:
+                continue
+            t = cv2.resize(ref.reference.gray, (tw, th), interpolation=cv2.INTER_AREA)
+            if np.hypot(*smear) >= 2.0:
+                t = cv2.filter2D(t, -1, _line_kernel(smear), borderType=cv2.BORDER_REPLICATE)
+            score = cv2.matchTemplate(win, t, cv2.TM_CCOEFF_NORMED)
+            _, best, _, (bx, by) = cv2.minMaxLoc(score)
+            if best >= cfg.whole_min_score:
+                found.append((best, bx, by, tw, th))
+        found.sort(key=lambda c: -c[0])
+        out = []
+        for _, bx, by, tw, th in found[:cfg.whole_candidates]:
+            box = np.array([[bx, by], [bx + tw, by], [bx + tw, by + th], [bx, by + th]], np.float64)
+            raw = box / scale + [x0, y0]
+            und = cam.undistorted_from_raw(raw, self.p)
+            if not np.isfinite(und).all():
+                continue
+            corners = np.array([[0, 0], [rw, 0], [rw, rh], [0, rh]], np.float32)
+            out.append(cv2.getPerspectiveTransform(und.astype(np.float32), corners).astype(np.float64))
+        return out
 
     def _track(self, s: _State, prev: NDArray[np.uint8], gray: NDArray[np.uint8],
                ref: PreparedReference) -> int:

@@ -49,6 +49,38 @@ class TrackerConfig:
     with one reference but lost the walk scene 5 % of its located samples."""
     window_max_interval: int = 30
     """Most frames between SIFT searches around the gaze (frames)."""
+    whole_search: bool = True
+    """Where the SIFT search around the gaze fails, look for the reference there as a whole
+    picture (:meth:`AnchorTracker._find_whole`): a template of it, smeared along the view's
+    motion, then aligned densely.  For pictures of alike blobs (the ratio test rejects
+    their keypoints) and views smeared by a turn."""
+    whole_min_motion: float = 0.01
+    """View motion since the previous frame from which that search is made (share of the
+    width per frame): in sharper views SIFT finds what it can (the search costs ~35 ms,
+    so the one-reference job's speed allows it only in some frames)."""
+    whole_window: float = 0.4
+    """Side of the window around the gaze searched for the whole picture (share of the
+    width); twice the SIFT window, so that a picture a third of the view wide fits."""
+    whole_scale: float = 0.25
+    """Scale of the window for that template search (ratio)."""
+    whole_widths: tuple[float, float] = (0.05, 0.35)
+    """Smallest and largest width of the picture looked for (share of the frame width)."""
+    whole_sizes: int = 10
+    """Template sizes tried between those widths, geometrically spaced (count)."""
+    whole_min_score: float = 0.4
+    """Smallest normalized correlation of the template for its place to be aligned (-1..1);
+    the alignment's own correlation (``blur_min_correlation``) decides."""
+    whole_candidates: int = 1
+    """Best template places aligned, at most (count)."""
+    whole_passes: int = 2
+    """Alignments repeated after the first that holds, each from the last (count); from the
+    template's rough place one alignment settled 0.5-1.9 % of the width off, two more
+    0.5 %."""
+    whole_max_shifted: float = 0.8
+    """Highest share of its correlation that an alignment found that way may keep when the
+    picture is shifted by a tenth of its size (share): a smeared, soft picture correlates
+    almost as well a little off, and such finds were 1-4 % of the width off (fast and
+    walk_back scenes, seed 1), where the pinned-down ones were within 0.3 %."""
     # --- homography estimation and validation -----------------------------------
     ransac_px: float = 3.0
     """MAGSAC inlier threshold in undistorted frame pixels at 1280 px width (px)."""
@@ -129,12 +161,14 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool):
+            if isinstance(value, bool) or f.name == "whole_passes":
                 continue
             if isinstance(value, tuple) and any(v <= 0 for v in value):
                 raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
             if isinstance(value, int | float) and value <= 0:
                 raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
+        if self.whole_passes < 0 or not 0 < self.whole_min_score < 1:
+            raise ConfigError("whole_passes must be >= 0 and whole_min_score in (0, 1)")
         if not 0 < self.ratio < 1 or not 0 < self.search_scale <= 1:
             raise ConfigError("ratio and search_scale must lie in (0, 1]")
 
