@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 import cv2
 import numpy as np
 import pytest
@@ -457,37 +455,3 @@ def test_the_whole_picture_search_is_made_only_in_a_smeared_view(monkeypatch, st
     gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
     tracker._search(prepared, _State(), gray, _Searches(tracker, gray, gaze))
     assert len(calls) == int(searched)
-
-
-def test_a_provisional_find_is_located_afresh_from_a_later_registration(monkeypatch):
-    """A find as a whole picture (frame 5, followed back to frame 4) is provisional: when
-    frame 8 registers the reference otherwise, frames 4-7 are handed to the backfill as
-    missed, so it can follow the reference back from frame 8 over them and on into frame 3;
-    frames it cannot reach keep what they had."""
-    tracker, prepared = _texture_tracker()
-    hs = np.stack([np.eye(3) * (j + 1) for j in range(10)])
-    st = np.array([LOST] * 4 + [TRACKED, REGISTERED, TRACKED, TRACKED, REGISTERED, LOST], np.int8)
-    inl = np.arange(10, dtype=np.int32)
-    seen = []
-
-    def backfill(ref, s, k, history, hs_, st_, inl_):
-        seen.append(st_.copy())
-        for j in (7, 6, 5):  # it reaches back to frame 5 only
-            hs_[j], st_[j], inl_[j] = np.eye(3) * 100, TRACKED, 99
-        return [7, 6, 5]
-
-    monkeypatch.setattr(tracker, "_backfill", backfill)
-    history = deque([np.zeros((4, 4), np.uint8)] * 31, maxlen=31)
-    s = _State(h=np.eye(3), found_whole=True)
-    assert tracker._confirm(prepared, s, 5, REGISTERED, history, hs, st, inl) == []
-    assert s.whole_at == 5 and not s.found_whole
-    s.whole_at = 4  # its backfill reached frame 4
-    assert tracker._confirm(prepared, s, 6, TRACKED, history, hs, st, inl) == []
-    assert tracker._confirm(prepared, s, 8, REGISTERED, history, hs, st, inl) == [7, 6, 5]
-    assert list(seen[0][:8]) == [LOST] * 8  # frames 4-7 offered as missed, with 0-3
-    assert s.whole_at is None
-    assert (hs[5:8] == np.eye(3) * 100).all() and list(inl[5:8]) == [99] * 3
-    assert st[4] == TRACKED and inl[4] == 4 and (hs[4] == np.eye(3) * 5).all()  # kept
-    s.whole_at = 2
-    tracker._confirm(prepared, s, 9, LOST, history, hs, st, inl)
-    assert s.whole_at is None

@@ -205,7 +205,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v15", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v14", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
                         {k: v for k, v in config.to_dict().items() if k != "workers"})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
@@ -363,10 +363,6 @@ class _Job:
         for n in names:
             idx = np.concatenate([s[0] for s in scores[n]]) if scores[n] else np.zeros(0, np.intp)
             val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
-            # a frame located afresh (a provisional find confirmed later) is scored again:
-            # its last score counts
-            idx, last = np.unique(idx[::-1], return_index=True)
-            val = val[::-1][last]
             out[n] = {"h": res.homographies[n][:count], "s": res.status[n][:count],
                       "i": res.inliers[n][:count], "oi": idx, "ov": val}
         return out

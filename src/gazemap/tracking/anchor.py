@@ -219,8 +219,6 @@ class _State:
     motion_at_window: float = -1e18
     view_at_search: NDArray[np.uint8] | None = None
     view_at_window: NDArray[np.uint8] | None = None
-    found_whole: bool = False  # this frame's registration is a find as a whole picture
-    whole_at: int | None = None  # frame of such a find that no registration has confirmed since
 
 
 @dataclass
@@ -336,13 +334,8 @@ class AnchorTracker:
                 st[n][k], inl[n][k] = status, count_in
                 if states[n].h is not None and status != LOST:
                     hs[n][k] = states[n].h
-                filled = self._confirm(ref, states[n], k, status, history, hs[n], st[n], inl[n])
                 if status == REGISTERED and k > 0 and st[n][k - 1] == LOST:
-                    back = self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
-                    if back and states[n].whole_at == k:  # followed back from a provisional find
-                        states[n].whole_at = min(back)
-                    filled += back
-                if filled:
+                    filled = self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
                     if on_frame is not None:
                         for j in filled:  # let the caller see the frames now located
                             on_frame(start + j, history[j - k - 1], {n: hs[n][j]})
@@ -350,36 +343,6 @@ class AnchorTracker:
             if on_frame is not None:
                 on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
         return ChunkResult(start, hs, st, inl)
-
-    def _confirm(self, ref: PreparedReference, s: _State, k: int, status: int,
-                 history: deque[NDArray[np.uint8]], hs: Array, st: NDArray[np.int8],
-                 inl: NDArray[np.int32]) -> list[int]:
-        """Finds as a whole picture (:meth:`_find_whole`) are provisional: aligned in a
-        smear, they are the least precise.  Where a later frame registers the reference
-        otherwise (keypoints, its corners aligned), the frames since the find are located
-        afresh backwards from there (:meth:`_backfill`), on through those it was missed in
-        before the find; frames that this cannot reach keep their provisional homography.
-        Returns the frames located afresh."""
-        if status == LOST:
-            s.whole_at, s.found_whole = None, False
-            return []
-        if status != REGISTERED:
-            return []
-        if s.found_whole:
-            s.found_whole = False
-            if s.whole_at is None:
-                s.whole_at = k
-            return []
-        if s.whole_at is None:
-            return []
-        lo, s.whole_at = max(s.whole_at, k - len(history) + 1, 0), None
-        saved = hs[lo:k].copy(), st[lo:k].copy(), inl[lo:k].copy()
-        st[lo:k] = LOST
-        filled = self._backfill(ref, s, k, history, hs, st, inl)
-        for j in range(lo, k):
-            if j not in filled:
-                hs[j], st[j], inl[j] = saved[0][j - lo], saved[1][j - lo], saved[2][j - lo]
-        return filled
 
     def _backfill(self, ref: PreparedReference, s: _State, k: int,
                   history: deque[NDArray[np.uint8]], hs: Array, st: NDArray[np.int8],
@@ -525,7 +488,7 @@ class AnchorTracker:
             for blur in smears + [None]:
                 if self._whole_aligned(ref, s, gray, h, blur):
                     assert s.h is not None
-                    s.since_anchor, s.found_whole = 0, True
+                    s.since_anchor = 0
                     s.origin, s.origin_gray = s.raw.copy(), gray
                     return Estimate(s.h, len(s.raw), len(s.raw))
         s.h = None
