@@ -56,13 +56,14 @@ class TrackerConfig:
     their keypoints) and views smeared by a turn."""
     whole_min_motion: float = 0.01
     """View motion since the previous frame from which that search is made (share of the
-    width per frame): in sharper views SIFT finds what it can (the search costs ~35 ms,
-    so the one-reference job's speed allows it only in some frames)."""
+    width per frame): in sharper views SIFT finds what it can, and the search (~14 ms per
+    reference) is made only where it may find more."""
     whole_window: float = 0.4
     """Side of the window around the gaze searched for the whole picture (share of the
     width); twice the SIFT window, so that a picture a third of the view wide fits."""
     whole_scale: float = 0.25
-    """Scale of the window for that template search (ratio)."""
+    """Scale of the window for that template search (ratio); at half size it found seed-4
+    calm's coins in the same frames and cost 6 ms more per search."""
     whole_widths: tuple[float, float] = (0.05, 0.35)
     """Smallest and largest width of the picture looked for (share of the frame width)."""
     whole_sizes: int = 10
@@ -71,7 +72,8 @@ class TrackerConfig:
     """Smallest normalized correlation of the template for its place to be aligned (-1..1);
     the alignment's own correlation (``blur_min_correlation``) decides."""
     whole_candidates: int = 1
-    """Best template places aligned, at most (count)."""
+    """Best template places aligned, at most (count); three, with the template at half
+    size, took the one-reference job on the speed clip from 126 to 108 frames/s."""
     whole_passes: int = 2
     """Alignments repeated after the first that holds, each from the last (count); from the
     template's rough place one alignment settled 0.5-1.9 % of the width off, two more
