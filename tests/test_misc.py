@@ -1,8 +1,11 @@
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 
 import numpy as np
+import pytest
 
 import gazemap
 from gazemap.cli import main
@@ -11,9 +14,20 @@ from gazemap.progress import ProgressBar
 
 
 def test_public_surface():
-    assert set(gazemap.__all__) == {"CameraModel", "Gaze", "GazemapError", "Recording",
-                                    "open_recording", "__version__"}
+    assert set(gazemap.__all__) == {"CameraModel", "Gaze", "GazemapError", "MapConfig", "MappingResult",
+                                    "Recording", "load_aois", "load_reference", "map_keyframe",
+                                    "map_recording", "open_recording", "__version__"}
     assert gazemap.__version__
+    from gazemap.mapping import map_recording
+
+    assert all(getattr(gazemap, name) is not None for name in gazemap.__all__)
+    assert gazemap.map_recording is map_recording
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        gazemap.no_such_name  # noqa: B018
+    # the mapping API is loaded on first use: reading recordings stays light
+    code = "import sys, gazemap; print('gazemap.mapping.engine' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_synth_list(capsys):
