@@ -415,19 +415,28 @@ def _smeared_view(picture: bool) -> tuple[np.ndarray, np.ndarray]:
     return cv2.filter2D(gray, -1, np.full((1, 18), 1 / 18, np.float32)), frame_from_ref
 
 
-@pytest.mark.parametrize("picture", [True, False])
-def test_a_smeared_picture_of_alike_blobs_is_found_as_a_whole(picture):
-    """Where SIFT around the gaze finds too few consistent matches (alike blobs, smeared by
-    a turn), the reference is looked for as a whole picture: found at its true pose where
-    it is, and not found on the bare wall."""
+def _blob_tracker(picture: bool, step: float) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
+                                                       np.ndarray, np.ndarray]:
+    """A tracker of the blobs in ``_smeared_view(picture)``, the view having moved ``step``
+    px (horizontally) since the last frame: tracker, prepared blobs, frame,
+    ``frame_from_ref`` and a gaze point on the picture (or where it would be)."""
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
     tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
     gray, frame_from_ref = _smeared_view(picture)
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
-    tracker.gate.step = np.array([-27.0, 0.0])  # the view moved 27 px since the last frame
+    tracker.gate.step = np.array([step, 0.0])
     gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
+    return tracker, prepared, gray, frame_from_ref, gaze
+
+
+@pytest.mark.parametrize("picture", [True, False])
+def test_a_smeared_picture_of_alike_blobs_is_found_as_a_whole(picture):
+    """Where SIFT around the gaze finds too few consistent matches (alike blobs, smeared by
+    a turn), the reference is looked for as a whole picture: found at its true pose where
+    it is, and not found on the bare wall."""
+    tracker, prepared, gray, frame_from_ref, gaze = _blob_tracker(picture, -27.0)
     state = _State()
     by_keypoints = tracker._register(prepared, state, gray, _Searches(tracker, gray, gaze).window())
     assert not by_keypoints and state.h is None
@@ -443,15 +452,8 @@ def test_a_smeared_picture_of_alike_blobs_is_found_as_a_whole(picture):
 def test_the_whole_picture_search_is_made_only_in_a_smeared_view(monkeypatch, step, searched):
     """In a sharp view SIFT finds what can be found; the costlier whole-picture search is
     made where the view moves by ``whole_min_motion`` or more per frame."""
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
-    gray, frame_from_ref = _smeared_view(True)
-    tracker.gate = MotionGate(1280, 720)
-    tracker.gate.update(gray)
-    tracker.gate.step = np.array([step, 0.0])
+    tracker, prepared, gray, _, gaze = _blob_tracker(True, step)
     calls = []
     monkeypatch.setattr(tracker, "_find_whole", lambda *a: calls.append(a) or Estimate(None, 0, 0, "x"))
-    gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
     tracker._search(prepared, _State(), gray, _Searches(tracker, gray, gaze))
     assert len(calls) == int(searched)
