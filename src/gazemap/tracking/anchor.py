@@ -133,6 +133,25 @@ def _match_levels(img: NDArray[np.uint8], like: NDArray[np.uint8],
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def _smeared(warped: NDArray[np.uint8], inside: NDArray[np.uint8],
+             blur: Array | None) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """The warped reference smeared along ``blur`` (px, a vector) as motion smears the
+    frame, and its mask less the edge the smear reaches; unchanged under 2 px."""
+    if blur is None or np.hypot(*blur) < 2.0:
+        return warped, inside
+    warped = cv2.filter2D(warped, -1, _line_kernel(blur))
+    inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
+    return warped, inside
+
+
+def _box_around(xy: Array, half: float, width: int, height: int) -> tuple[int, int, int, int] | None:
+    """The box of ``half`` px each side of ``xy`` within a width x height frame
+    (x0, y0, x1, y1), or None where less than 32 px of it is left either way."""
+    x0, y0 = int(max(0, xy[0] - half)), int(max(0, xy[1] - half))
+    x1, y1 = int(min(width, xy[0] + half)), int(min(height, xy[1] + half))
+    return None if x1 - x0 < 32 or y1 - y0 < 32 else (x0, y0, x1, y1)
+
+
 def _correlation(a: NDArray[np.uint8], b: NDArray[np.uint8], xs: NDArray[np.intp], ys: NDArray[np.intp],
                  dx: int, dy: int) -> float:
     """Normalized correlation of ``a`` at pixels (xs, ys) with ``b`` at (xs + dx, ys + dy)."""
@@ -273,12 +292,11 @@ class _Searches:
             return None
         if self._window is None:
             cam = self._t.camera
-            half = 0.5 * self._t.cfg.gaze_window * cam.width
-            x, y = self._gaze
-            x0, y0 = int(max(0, x - half)), int(max(0, y - half))
-            x1, y1 = int(min(cam.width, x + half)), int(min(cam.height, y + half))
-            if x1 - x0 < 32 or y1 - y0 < 32:
+            box = _box_around(self._gaze, 0.5 * self._t.cfg.gaze_window * cam.width, cam.width,
+                              cam.height)
+            if box is None:
                 return None
+            x0, y0, x1, y1 = box
             f = detect(self._gray[y0:y1, x0:x1], self._t.cfg.frame_features, None, 1.0,
                        self._t.cfg.sift_contrast)
             self._window = Features(f.points + [x0, y0], f.descriptors)
@@ -520,9 +538,7 @@ class AnchorTracker:
         if view is None:
             return 0.0, 1.0
         _, crop, warped, inside, _, _ = view
-        if blur is not None and np.hypot(*blur) >= 2.0:
-            warped = cv2.filter2D(warped, -1, _line_kernel(blur))
-            inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
+        warped, inside = _smeared(warped, inside, blur)
         ys, xs = np.nonzero(inside)
         if len(xs) < 400:
             return 0.0, 1.0
@@ -536,11 +552,11 @@ class AnchorTracker:
         """``ref_from_undistorted`` of the places around the gaze where the reference, seen
         upright, fits best as a template (``whole_candidates`` of them, best first)."""
         cfg, cam = self.cfg, self.camera
-        half, scale = 0.5 * cfg.whole_window * cam.width, cfg.whole_scale
-        x0, y0 = int(max(0, gaze[0] - half)), int(max(0, gaze[1] - half))
-        x1, y1 = int(min(cam.width, gaze[0] + half)), int(min(cam.height, gaze[1] + half))
-        if x1 - x0 < 32 or y1 - y0 < 32:
+        scale = cfg.whole_scale
+        around = _box_around(gaze, 0.5 * cfg.whole_window * cam.width, cam.width, cam.height)
+        if around is None:
             return []
+        x0, y0, x1, y1 = around
         win = cv2.resize(gray[y0:y1, x0:x1], None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         rw, rh = ref.reference.size
         smear = self.gate.step * scale * 0.5  # about the middle of the exposures' smear
@@ -749,13 +765,10 @@ class AnchorTracker:
         if view is None:
             return False
         (x0, y0), crop, warped, inside, mx, my = view
+        warped, inside = _smeared(warped, inside, blur)
         sel = inside > 0
-        if blur is not None and np.hypot(*blur) >= 2.0:
-            warped = cv2.filter2D(warped, -1, _line_kernel(blur))
-            inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
-            sel = inside > 0
-            if np.count_nonzero(inside) < 400:
-                return False
+        if blur is not None and np.hypot(*blur) >= 2.0 and np.count_nonzero(inside) < 400:
+            return False
         warped = _match_levels(warped, crop, sel)
         if blur is not None or dense_only:
             return self._refine_ecc(ref, s, warped, crop, inside, mx, my, x0, y0)
