@@ -399,17 +399,16 @@ def _blobs(w: int = 384, h: int = 300, seed: int = 2) -> np.ndarray:
     return cv2.GaussianBlur(img, (0, 0), 1.0)
 
 
-def _smeared_view(picture: bool) -> tuple[np.ndarray, np.ndarray]:
-    """A 1280x720 frame of a pale, mottled wall with the blobs 192 px wide on it (or not),
-    smeared by 18 px of horizontal motion, and ``frame_from_ref``."""
+def _smeared_view(picture: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """A 1280x720 frame of a pale, mottled wall with ``picture`` (384x300) 192 px wide on
+    it (or nothing), smeared by 18 px of horizontal motion, and ``frame_from_ref``."""
     frame_from_ref = np.array([[0.5, 0.004, 760.0], [-0.003, 0.5, 230.0], [0.0, 0.0, 1.0]])
     wall = cv2.resize(np.random.default_rng(5).uniform(120, 180, (9, 16)).astype(np.float32),
                       (1280, 720), interpolation=cv2.INTER_CUBIC).astype(np.uint8)
     gray = wall
-    if picture:
-        ref = _blobs()
-        big = _render(ref, frame_from_ref, (1280, 720))
-        white = np.full(ref.shape, 255, np.uint8)
+    if picture is not None:
+        big = _render(picture, frame_from_ref, (1280, 720))
+        white = np.full(picture.shape, 255, np.uint8)
         inside = _render(white, frame_from_ref, (1280, 720)).astype(np.float32) / 255
         gray = (big * inside + wall * (1 - inside)).astype(np.uint8)
     return cv2.filter2D(gray, -1, np.full((1, 18), 1 / 18, np.float32)), frame_from_ref
@@ -423,7 +422,7 @@ def _blob_tracker(picture: bool, step: float) -> tuple[AnchorTracker, PreparedRe
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
     tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
-    gray, frame_from_ref = _smeared_view(picture)
+    gray, frame_from_ref = _smeared_view(_blobs() if picture else None)
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
     tracker.gate.step = np.array([step, 0.0])
@@ -457,3 +456,29 @@ def test_the_whole_picture_search_is_made_only_in_a_smeared_view(monkeypatch, st
     monkeypatch.setattr(tracker, "_find_whole", lambda *a: calls.append(a) or Estimate(None, 0, 0, "x"))
     tracker._search(prepared, _State(), gray, _Searches(tracker, gray, gaze))
     assert len(calls) == int(searched)
+
+
+def _soft(w: int = 384, h: int = 300) -> np.ndarray:
+    """A soft picture: one broad bright glow on a dark ground, nothing sharp in it."""
+    y, x = np.mgrid[0:h, 0:w]
+    return (60 + 120 * np.exp(-((x - w / 2) ** 2 + (y - h / 2) ** 2) / (2 * 110.0**2))).astype(np.uint8)
+
+
+@pytest.mark.parametrize("picture, max_shifted, kept", [
+    (_blobs, 0.8, True), (_soft, 0.8, False), (_soft, 1.0, True)])
+def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture, max_shifted, kept):
+    """Started from the true pose, both pictures align to the smeared frame (correlation
+    ~0.999); the soft one correlates almost as well shifted by a tenth of its size (0.93 of
+    that), so it is not kept, unless ``whole_max_shifted`` lets any such alignment stand."""
+    config = TrackerConfig(whole_max_shifted=max_shifted)
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("picture", picture()), config)
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
+    gray, frame_from_ref = _smeared_view(picture())
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    state = _State()
+    smear = np.array([-18.0, 0.0])
+    assert tracker._whole_aligned(prepared, state, gray, np.linalg.inv(frame_from_ref), smear) == kept
+    peak, _ = tracker._distinctness(prepared, state.h, gray, smear)
+    assert peak > 0.99

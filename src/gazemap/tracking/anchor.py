@@ -487,9 +487,10 @@ class AnchorTracker:
         s.since_window, s.motion_at_window = 0, self.gate.total
         s.view_at_window = self.gate.small
         est = self._register(ref, s, gray, window)
-        smeared = np.hypot(*self.gate.step) >= cfg.whole_min_motion * self.camera.width
-        if est or not cfg.whole_search or not smeared or search.gaze is None:
+        if est or not cfg.whole_search or search.gaze is None:
             return est
+        if np.hypot(*self.gate.step) < cfg.whole_min_motion * self.camera.width:
+            return est  # a sharp view: SIFT found what can be found
         return self._find_whole(ref, s, gray, search.gaze) or est
 
     def _find_whole(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],

@@ -69,8 +69,8 @@ class TrackerConfig:
     whole_sizes: int = 10
     """Template sizes tried between those widths, geometrically spaced (count)."""
     whole_min_score: float = 0.4
-    """Smallest normalized correlation of the template for its place to be aligned (-1..1);
-    the alignment's own correlation (``blur_min_correlation``) decides."""
+    """Smallest normalized correlation of the template for its place to be aligned (0..1,
+    exclusive); the alignment's own correlation (``blur_min_correlation``) decides."""
     whole_candidates: int = 1
     """Best template places aligned, at most (count); three, with the template at half
     size, took the one-reference job on the speed clip from 126 to 108 frames/s."""
