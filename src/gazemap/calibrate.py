@@ -26,7 +26,7 @@ from .video import VideoReader, probe
 
 __all__ = ["CalibrationConfig", "Calibration", "find_views", "calibrate_video"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 GRID = 8
 
 
@@ -119,6 +119,8 @@ def _object_points(config: CalibrationConfig) -> NDArray[np.float32]:
 def _solve(views: list[_View], size: tuple[int, int],
            config: CalibrationConfig) -> tuple[float, Array, Array]:
     obj = _object_points(config)
+    objs: list[NDArray[np.floating]]
+    imgs: list[NDArray[np.floating]]
     if config.fisheye:
         objs = [obj.reshape(-1, 1, 3).astype(np.float64) for _ in views]
         imgs = [v.corners.reshape(-1, 1, 2).astype(np.float64) for v in views]

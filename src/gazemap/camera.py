@@ -39,7 +39,7 @@ from .errors import FormatError, MissingFileError
 __all__ = ["CameraModel", "THESIS_CAMERA", "load_camera"]
 
 Model = Literal["fisheye", "pinhole", "none"]
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 _PINHOLE_COUNTS = (4, 5, 8, 12, 14)
 
 

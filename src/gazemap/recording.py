@@ -20,7 +20,7 @@ __all__ = ["Gaze", "Recording", "Problem", "describe", "LOW_CONFIDENCE"]
 LOW_CONFIDENCE = 0.6
 """Confidence below which a sample counts as unreliable (Pupil Labs' guidance)."""
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ def load_reference(path: str | Path, name: str | None = None) -> Reference:
     return Reference(name or path.stem, image, None, path)
 
 
-def keyframe_reference(rec: Recording, frame: int, p: NDArray[np.float64]) -> Reference:
+def keyframe_reference(rec: Recording, frame: int, p: NDArray[np.floating]) -> Reference:
     """The undistorted frame ``frame`` (pinhole view ``p``) as a reference; its mask
     excludes the black border the undistortion leaves."""
     if not 0 <= frame < rec.frame_count:

@@ -226,7 +226,7 @@ class VideoWriter:
 
 # ---------------------------------------------------------------------- time alignment
 def bracket(
-    frame_times: NDArray[np.float64], t: NDArray[np.float64]
+    frame_times: NDArray[np.floating], t: NDArray[np.floating]
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
     """The frames around each time: ``(i0, i1, w)`` with ``t = (1-w) T[i0] + w T[i1]``.
 
@@ -247,7 +247,7 @@ def bracket(
 
 
 def nearest(
-    frame_times: NDArray[np.float64], t: NDArray[np.float64], tolerance: float = np.inf
+    frame_times: NDArray[np.floating], t: NDArray[np.floating], tolerance: float = np.inf
 ) -> NDArray[np.intp]:
     """Index of the nearest frame for each time, or -1 where it is farther than
     ``tolerance`` seconds.  Ties go to the earlier frame."""

@@ -38,7 +38,7 @@ from ..recording import LOW_CONFIDENCE
 
 __all__ = ["FixationConfig", "detect_fixations", "ivt", "idt", "FIXATION_COLUMNS"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 Spans = list[tuple[int, int]]
 FIXATION_COLUMNS = ["fixation", "onset", "offset", "duration", "samples", "x", "y", "azimuth",
                     "elevation", "dispersion", "reference", "ref_x", "ref_y", "aoi", "aoi_x",

@@ -21,7 +21,7 @@ from ..errors import FormatError, MissingFileError
 
 __all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 
 def unit_from_ref(corners: Array) -> Array:

@@ -48,7 +48,7 @@ from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
 
 __all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 STATUSES = ("mapped", "not_visible", "occluded", "low_confidence", "outside_video")
 TRACK_STATUS = {0: "lost", 1: "registered", 2: "tracked", 3: "corrected", 4: "repeated"}
 """Per-frame status names; 3 and 4 are the chain method's (composed through nearby frames;
@@ -513,7 +513,7 @@ def _near(nodes: Array, size: tuple[int, int], reach: float) -> NDArray[np.bool_
     w, h = size
     x, y = nodes[..., 0], nodes[..., 1]
     inside = (x >= -reach * w) & (x <= (1 + reach) * w) & (y >= -reach * h) & (y <= (1 + reach) * h)
-    return inside.all(axis=1)
+    return np.asarray(inside.all(axis=1))
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:

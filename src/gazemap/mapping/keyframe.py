@@ -30,7 +30,7 @@ from .engine import MapConfig, MappingResult, Progress, map_recording
 
 __all__ = ["KeyframePlanes", "keyframe_aois", "keyframe_planes", "map_keyframe", "merge_planes"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from ..tracking.homography import apply
 
 __all__ = ["OcclusionConfig", "ReferencePyramid", "patch_scores"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 
 @dataclass(frozen=True)

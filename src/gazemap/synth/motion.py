@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 EYE_LIMIT = np.radians(30.0)
 """Largest eye-in-head angle during a combined eye-head turn (rad); the eye's range
@@ -110,8 +110,8 @@ class Trajectory:
 
     # ------------------------------------------------------------------ head
     def _head_angles(self, pos: Array, gain: float) -> tuple[Array, Array]:
-        yaw = np.zeros(len(self.grid))
-        pitch = np.zeros(len(self.grid))
+        yaw: Array = np.zeros(len(self.grid))
+        pitch: Array = np.zeros(len(self.grid))
         first = True
         for dwell in self.plan:
             for t_c, point, speed in self._head_targets(dwell, gain):

@@ -47,7 +47,7 @@ from .homography import Estimate, apply, estimate, plausible
 
 __all__ = ["LOST", "REGISTERED", "TRACKED", "ChunkResult", "AnchorTracker", "prepare_reference"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float32 or float64
 LOST, REGISTERED, TRACKED = 0, 1, 2
 
 
@@ -714,7 +714,7 @@ class AnchorTracker:
         """Align the reference in a frame (``step`` frames before the newest) where tracking
         back failed, starting from where it is predicted: moved as the gaze moved (the eye
         keeps fixating the reference while the head turns) or as in the two later frames."""
-        guesses = []
+        guesses: list[Array] = []
         g = self.gaze_history
         before, after = (g[-step - 1], g[-step]) if len(g) > step else (None, None)
         if before is not None and after is not None:

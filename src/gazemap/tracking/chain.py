@@ -68,7 +68,7 @@ from .homography import apply
 __all__ = ["ChainConfig", "central_rectangle", "enhance", "valid_transform", "ChainTracker",
            "PairCache", "feature_name", "rect_corners"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 THESIS_RECT = (737, 286)
 KEYFRAME, TRACKED, CORRECTED, REPEATED = 1, 2, 3, 4
 
@@ -322,7 +322,8 @@ class ChainTracker:
         status = np.zeros(n, np.int8)
         inliers = np.zeros(n, np.int32)
         window = _Window(frames, self)
-        prev, fallbacks = np.eye(3), 0
+        prev: Array = np.eye(3)
+        fallbacks = 0
         status[0] = TRACKED
         for k in range(first + 1, stop):
             if cancel is not None and cancel():

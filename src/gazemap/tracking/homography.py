@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 __all__ = ["Estimate", "estimate", "apply", "plausible"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float32 or float64
 
 
 @dataclass(frozen=True)

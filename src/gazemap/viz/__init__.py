@@ -67,6 +67,7 @@ def aggregate_heatmap(results: list[tuple[MappingResult, Analysis | None]], refe
         if ref.image.shape != ref_img.shape:
             raise ConfigError(f"reference {reference!r} differs in size between recordings")
         sigma = config.sigma(ref.size[0])
+        assert total is not None  # set with ref_img
         total = total + (fixation_density(analysis.fixations, reference, ref.size, sigma)
                          if analysis is not None else
                          sample_density(result.gaze, reference, ref.size, sigma))

@@ -27,7 +27,7 @@ from .video import _homographies, _transform
 
 __all__ = ["write_chain_video", "FADE", "CYAN", "GREEN", "BLUE", "MAGENTA", "AMBER"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 FADE = 20
 CYAN, GREEN, BLUE, MAGENTA, AMBER = (255, 255, 0), (0, 255, 0), (255, 0, 0), (255, 0, 255), (0, 191, 255)
 

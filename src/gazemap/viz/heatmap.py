@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 __all__ = ["HeatmapConfig", "density", "sample_density", "fixation_density", "render_heatmap",
            "render_scanpath"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 Image = NDArray[np.uint8]
 
 

@@ -27,7 +27,7 @@ from ..video import VideoReader, VideoWriter
 __all__ = ["STATUS_COLOURS", "write_scene_video", "write_reference_video", "outline_ref",
            "project_to_raw"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]  # float32 or float64
 Image = NDArray[np.uint8]
 Progress = Callable[[int, int], None]
 STATUS_COLOURS = {"mapped": (0, 200, 0), "occluded": (0, 140, 255), "not_visible": (0, 0, 255),
