@@ -381,9 +381,13 @@ class AnchorTracker:
                 break
             count = self._track(back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
             if count < self.cfg.min_tracked:
-                if not self._realign(ref, back, frames[-step - 1], later, step):
+                tracked = (back.h, back.raw, back.ref, back.velocity)
+                if self._realign(ref, back, frames[-step - 1], later, step):
+                    count = len(back.raw)
+                elif count >= self.cfg.min_kept:  # partly hidden (a person in front): follow on
+                    back.h, back.raw, back.ref, back.velocity = tracked
+                else:
                     break
-                count = len(back.raw)
             assert back.h is not None
             hs[j], st[j], inl[j] = back.h, TRACKED, count
             later.insert(0, back.h)
@@ -441,6 +445,8 @@ class AnchorTracker:
                 return REGISTERED, est.inliers
             if not weak:  # the alignment from it just failed: the tracked homography stands
                 return TRACKED, tracked
+            if self._moving_fast() and self._aligned_smeared(ref, s, gray, s.h):
+                return TRACKED, len(s.raw)
             if self._align_in_place(ref, s, gray):
                 return TRACKED, len(s.raw)
             if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
@@ -459,6 +465,10 @@ class AnchorTracker:
         if cfg.snap and tracked:
             self._snap(ref, s, gray)
         return TRACKED, tracked
+
+    def _moving_fast(self) -> bool:
+        """Whether the view moves by ``whole_min_motion`` of its width or more per frame."""
+        return bool(np.hypot(*self.gate.step) >= self.cfg.whole_min_motion * self.camera.width)
 
     def _search_due(self, s: _State) -> bool:
         cfg = self.cfg
@@ -489,7 +499,7 @@ class AnchorTracker:
         est = self._register(ref, s, gray, window)
         if est or not cfg.whole_search or search.gaze is None:
             return est
-        if np.hypot(*self.gate.step) < cfg.whole_min_motion * self.camera.width:
+        if not self._moving_fast():
             return est  # a sharp view: SIFT found what can be found
         return self._find_whole(ref, s, gray, search.gaze) or est
 
@@ -499,19 +509,29 @@ class AnchorTracker:
         (alike blobs that the ratio test rejects, a smear): the reference, smeared along the
         view's motion, is matched as a template at the sizes of ``whole_widths``, and the
         best place is aligned to the frame as in backfill (:meth:`_whole_aligned`)."""
-        smears: list[Array | None] = [self.gate.step * share
-                                      for share in sorted(self.cfg.blur_shares, reverse=True)]
         for h in self._whole_candidates(ref, gray, gaze):
-            if not self._validated(Estimate(h, 4, 4), ref):
-                continue
-            for blur in smears + [None]:
-                if self._whole_aligned(ref, s, gray, h, blur):
-                    assert s.h is not None
-                    s.since_anchor = 0
-                    s.origin, s.origin_gray = s.raw.copy(), gray
-                    return Estimate(s.h, len(s.raw), len(s.raw))
+            if self._validated(Estimate(h, 4, 4), ref) and self._aligned_smeared(ref, s, gray, h):
+                assert s.h is not None
+                return Estimate(s.h, len(s.raw), len(s.raw))
         s.h = None
         return Estimate(None, 0, 0, "not found as a whole picture")
+
+    def _aligned_smeared(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                         h: Array) -> bool:
+        """Align the reference from ``h`` in a frame smeared by the view's motion (the
+        warped reference smeared alike over each of ``blur_shares``, then not), kept only
+        where pinned down (:meth:`_whole_aligned`); the aligned points are followed on.
+        Where it fails the state is left as it was."""
+        smears: list[Array | None] = [self.gate.step * share
+                                      for share in sorted(self.cfg.blur_shares, reverse=True)]
+        before = (s.h, s.raw, s.ref, s.velocity)
+        for blur in smears + [None]:
+            if self._whole_aligned(ref, s, gray, h, blur):
+                s.since_anchor = 0
+                s.origin, s.origin_gray = s.raw.copy(), gray
+                return True
+        s.h, s.raw, s.ref, s.velocity = before
+        return False
 
     def _whole_aligned(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], h: Array,
                        blur: Array | None) -> bool:
