@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 import cv2
 import numpy as np
 import pytest
@@ -482,3 +484,49 @@ def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture,
     assert tracker._whole_aligned(prepared, state, gray, np.linalg.inv(frame_from_ref), smear) == kept
     peak, _ = tracker._distinctness(prepared, state.h, gray, smear)
     assert peak > 0.99
+
+
+@pytest.mark.parametrize("step, realigned", [(-27.0, True), (-6.0, False)])
+def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monkeypatch, step, realigned):
+    """In a fast turn the tracked points run low (14, under ``min_tracked``) and their
+    homography drifts (here 3 px off in the frame); keypoints fail on the smear.  Where the
+    view moves by ``whole_min_motion`` or more per frame, the reference is aligned in the
+    smeared frame from the tracked homography: back at its true pose, with fresh points.
+    In a slower view the tracked points carry on as they are."""
+    tracker, prepared, gray, frame_from_ref, _ = _blob_tracker(True, step)
+    monkeypatch.setattr(tracker, "_anchor", lambda *a: Estimate(None, 0, 0, "too few matches"))
+    monkeypatch.setattr(tracker, "_align_in_place", lambda *a, **kw: False)
+    monkeypatch.setattr(tracker, "_track", lambda *a: 14)
+    off = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]]) @ frame_from_ref
+    ref_pts = np.array([[x, y] for x in np.linspace(60, 320, 7) for y in (80.0, 220.0)])
+    raw = apply(off, ref_pts).astype(np.float32).reshape(-1, 1, 2)
+    state = _State(h=np.linalg.inv(off), raw=raw, ref=ref_pts, velocity=np.zeros_like(raw),
+                   since_anchor=3)
+    status, count = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
+    assert status == TRACKED
+    corners = np.array([[0.0, 0.0], [384.0, 0.0], [384.0, 300.0], [0.0, 300.0]])
+    err = np.linalg.norm(apply(state.h, apply(frame_from_ref, corners)) - corners, axis=1).max()
+    if realigned:
+        assert count >= tracker.cfg.min_tracked and err < 0.005 * 384
+    else:
+        assert count == 14 and err > 0.015 * 384
+
+
+@pytest.mark.parametrize("points, filled", [(16, 3), (8, 0)])
+def test_backfill_follows_a_half_hidden_picture_on_its_tracked_points(monkeypatch, points, filled):
+    """Following a newly found reference back, tracking keeps too few points to count as
+    strong (a person in front) and the alignment fails: with at least ``min_kept`` points
+    the earlier frames are still located on them, as forward tracking keeps them."""
+    tracker, prepared = _texture_tracker()
+    tracker.gaze_history = deque([None] * 4, maxlen=31)
+    monkeypatch.setattr(tracker, "_track", lambda *a: points)
+    monkeypatch.setattr(tracker, "_realign", lambda *a: False)
+    h = np.linalg.inv(FOLLOWED_FRAME_FROM_REF)
+    state = _State(h=h, raw=np.zeros((points, 1, 2), np.float32), ref=np.zeros((points, 2)))
+    frames = deque([np.zeros((720, 1280), np.uint8)] * 4, maxlen=31)
+    hs = np.full((4, 3, 3), np.nan)
+    st = np.array([LOST, LOST, LOST, REGISTERED], np.int8)
+    inl = np.zeros(4, np.int32)
+    done = tracker._backfill(prepared, state, 3, frames, hs, st, inl)
+    assert done == [2, 1, 0][:filled]
+    assert (st[:3] == TRACKED).sum() == filled == np.isfinite(hs[:3]).all(axis=(1, 2)).sum()
