@@ -57,7 +57,8 @@ class TrackerConfig:
     whole_min_motion: float = 0.01
     """View motion since the previous frame from which that search is made (share of the
     width per frame): in sharper views SIFT finds what it can, and the search (~14 ms per
-    reference) is made only where it may find more."""
+    reference) is made only where it may find more.  From the same motion on, a followed
+    reference whose tracked points run low is aligned in the smeared frame."""
     whole_window: float = 0.4
     """Side of the window around the gaze searched for the whole picture (share of the
     width); twice the SIFT window, so that a picture a third of the view wide fits."""
