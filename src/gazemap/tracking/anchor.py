@@ -239,6 +239,13 @@ class _State:
     view_at_search: NDArray[np.uint8] | None = None
     view_at_window: NDArray[np.uint8] | None = None
 
+    def saved(self) -> tuple[Array | None, NDArray[np.float32], Array, NDArray[np.float32]]:
+        """The homography and tracked points, to put back with :meth:`restore`."""
+        return self.h, self.raw, self.ref, self.velocity
+
+    def restore(self, saved: tuple[Array | None, NDArray[np.float32], Array, NDArray[np.float32]]) -> None:
+        self.h, self.raw, self.ref, self.velocity = saved
+
 
 @dataclass
 class _Flow:
@@ -381,11 +388,11 @@ class AnchorTracker:
                 break
             count = self._track(back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
             if count < self.cfg.min_tracked:
-                tracked = (back.h, back.raw, back.ref, back.velocity)
+                tracked = back.saved()
                 if self._realign(ref, back, frames[-step - 1], later, step):
                     count = len(back.raw)
                 elif count >= self.cfg.min_kept:  # partly hidden (a person in front): follow on
-                    back.h, back.raw, back.ref, back.velocity = tracked
+                    back.restore(tracked)
                 else:
                     break
             assert back.h is not None
@@ -524,13 +531,13 @@ class AnchorTracker:
         Where it fails the state is left as it was."""
         smears: list[Array | None] = [self.gate.step * share
                                       for share in sorted(self.cfg.blur_shares, reverse=True)]
-        before = (s.h, s.raw, s.ref, s.velocity)
+        before = s.saved()
         for blur in smears + [None]:
             if self._whole_aligned(ref, s, gray, h, blur):
                 s.since_anchor = 0
                 s.origin, s.origin_gray = s.raw.copy(), gray
                 return True
-        s.h, s.raw, s.ref, s.velocity = before
+        s.restore(before)
         return False
 
     def _whole_aligned(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], h: Array,
@@ -543,9 +550,9 @@ class AnchorTracker:
         if not self._refine(ref, s, gray, levels=3, blur=blur):
             return False
         for _ in range(self.cfg.whole_passes):  # each pass starts closer: more precise
-            before = (s.h, s.raw, s.ref, s.velocity)
+            before = s.saved()
             if not self._refine(ref, s, gray, levels=3, blur=blur):
-                s.h, s.raw, s.ref, s.velocity = before
+                s.restore(before)
         assert s.h is not None
         peak, shifted = self._distinctness(ref, s.h, gray, blur)
         return peak >= self.cfg.blur_min_correlation and shifted <= self.cfg.whole_max_shifted * peak
