@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
-from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, patch_scores
+from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, patch_scores
 
 
 def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,3 +56,40 @@ def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inne
     s = patch_scores(gray, ReferencePyramid(ref), off, camera, camera.undistorted_camera_matrix(),
                      gaze, config)
     assert int(np.sum(s < config.threshold)) == hidden
+
+
+def test_gaze_beside_the_outline_of_something_in_front_is_put_on_its_side():
+    """A smooth grey occluder (a person's coat) covers the picture right of x = 602.  Gaze
+    points 2 to 6 px inside it lie in patches that mostly show the picture, and correlate
+    with it by 0.58-0.69, above the 0.35 threshold: without the split, all three count as
+    visible.  Split along the outline, they are put on the occluder's side (0), and the one
+    2 px outside on the picture's side (1); points further away keep their correlation."""
+    ref, gray, ref_from_frame = _scene()
+    rows = np.arange(720, dtype=np.float64)[:, None] * np.ones((1, 1280))
+    gray[:, 602:] = (120 + 0.2 * (rows[:, 602:] - 350)).astype(np.uint8)
+    camera = CameraModel.ideal(1280, 720)
+    gaze = np.array([[596.0, 350.0], [600.0, 350.0], [604.0, 350.0], [606.0, 350.0], [608.0, 350.0],
+                     [500.0, 300.0]])
+    args = (gray, ReferencePyramid(ref), ref_from_frame, camera, camera.undistorted_camera_matrix(), gaze)
+    whole = patch_scores(*args, OcclusionConfig(edge_below=-1.0))
+    split = patch_scores(*args, OcclusionConfig())
+    assert whole[:5] == pytest.approx([0.861, 0.781, 0.685, 0.648, 0.584], abs=0.01)
+    assert split[1:5].tolist() == [1.0, 0.0, 0.0, 0.0]
+    assert split[0] == pytest.approx(whole[0]) and split[5] == pytest.approx(1.0, abs=1e-4)
+
+
+def test_edge_sides_needs_the_picture_to_follow_the_reference_on_its_side():
+    """Half of a patch is a copy of the reference, the other half flat: the centre is put on
+    whichever half it lies in.  With the copy inverted (negatively correlated) no split
+    holds, nor in a patch that matches the reference everywhere."""
+    rng = np.random.default_rng(5)
+    ref = cv2.GaussianBlur(rng.uniform(0, 255, (33, 33)).astype(np.float32), (0, 0), 1.5) * 3 - 255
+    cols = np.arange(33)[None, :] * np.ones((33, 1))
+    frames = []
+    for edge, sign in ((14, 1), (19, 1), (19, -1)):  # flat from column ``edge`` on
+        f = np.where(cols < edge, 128 + sign * (ref - ref.mean()), 100.0)
+        frames.append(f)
+    frames.append(ref.copy())
+    out = edge_sides(np.array([f.ravel() for f in frames]), np.array([ref.ravel()] * 4))
+    assert out[0] == 0.0 and out[1] == 1.0
+    assert np.isnan(out[2]) and np.isnan(out[3])

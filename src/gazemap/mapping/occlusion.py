@@ -4,11 +4,19 @@ The image around the gaze point in the frame is compared with the reference warp
 into the frame at the same place, by normalized cross-correlation (insensitive to
 exposure changes and flashes).  Where the reference patch is flat, correlation means
 nothing; there a textured frame patch (something in front) counts as hidden.
+
+Near the outline of something in front, a patch holds both it and the picture, and its
+correlation says little about which of the two the gaze point is on.  Where the scores
+leave doubt, the patch is split by straight lines: where one side is explained by the
+reference and the other is smooth (as a person's clothes and skin are, seen against a
+picture's detail) far better than the reference explains the whole patch, the gaze point
+is on whichever side it falls.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -18,7 +26,7 @@ from .._imaging import sample_points
 from ..camera import CameraModel
 from ..tracking.homography import apply
 
-__all__ = ["OcclusionConfig", "ReferencePyramid", "patch_scores"]
+__all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "patch_scores"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
@@ -45,6 +53,21 @@ class OcclusionConfig:
     """Reference patches with less grey-level spread than this are flat (grey levels)."""
     busy_frame_std: float = 14.0
     """A frame patch over a flat reference with more spread than this is hidden (grey levels)."""
+    edge_below: float = 0.8
+    """Patches scoring below this are tried for an outline of something in front (NCC;
+    -1 = never)."""
+    edge_radius: float = 0.0125
+    """Half-size of the patch split by straight lines (share of the frame width)."""
+    edge_grid: int = 33
+    """Samples per side of that patch (count); lines are one sample step apart."""
+    edge_angles: int = 24
+    """Directions of the lines, over the full turn (count)."""
+    edge_min_side: float = 0.1
+    """Each side of a line holds at least this share of the patch (share)."""
+    edge_cost_share: float = 0.3
+    """The split is taken where the residual of the reference fitted to the picture's side
+    (positively correlated) plus the other side's variance is below this share of the
+    residual of the reference fitted to the whole patch (share)."""
 
 
 class ReferencePyramid:
@@ -71,24 +94,30 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
 
     The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it (the
-    latter, where below the threshold, the best over frame patches ``inner_shift`` off)."""
+    latter, where below the threshold, the best over frame patches ``inner_shift`` off).
+    Where that is below ``edge_below`` and an outline of something in front splits the
+    patch around the gaze point, 1 if the gaze point is on the picture's side, else 0."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
     r = config.radius * camera.width
     frame_f = frame.astype(np.float32)
     args = (frame_f, ref, ref_from_undistorted, camera, p)
     score = _scores_at(*args, gaze_raw, r, config)
-    if config.inner_share <= 0:
-        return score
-    r_in = config.inner_share * r
-    inner = _scores_at(*args, gaze_raw, r_in, config)
-    d = config.inner_shift * camera.width
-    if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
-        # the centred place is scored again with the others: the reference's pyramid level
-        # follows the scale of the samples scored together
-        shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
-        inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts)
-    return np.minimum(score, inner)
+    if config.inner_share > 0:
+        r_in = config.inner_share * r
+        inner = _scores_at(*args, gaze_raw, r_in, config)
+        d = config.inner_shift * camera.width
+        if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
+            # the centred place is scored again with the others: the reference's pyramid
+            # level follows the scale of the samples scored together
+            shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
+            inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts)
+        score = np.minimum(score, inner)
+    if config.edge_radius > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
+        side = _edge_sides(*args, gaze_raw[doubt], config)
+        split = np.isfinite(side)
+        score[doubt[split]] = side[split]
+    return score
 
 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
@@ -98,14 +127,8 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
     reference's."""
     n = len(gaze_raw)
-    g = np.linspace(-r, r, config.grid)
-    off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
-    raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
-    ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
-    step = np.linalg.norm(ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, 1:]
-                          - ref_xy.reshape(n, config.grid, config.grid, 2)[:, :, :-1], axis=-1)
-    scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
-    ref_vals = ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
+    raw, off, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
+                                            config.grid)
     weight = np.exp(-0.5 * (off ** 2).sum(axis=1) / (0.5 * r) ** 2)
     best = np.full(n, -np.inf)
     for shift in frame_shifts:
@@ -114,6 +137,93 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
         best = np.maximum(best, [_similarity(a, b, weight, config)
                                  for a, b in zip(frame_vals, ref_vals, strict=True)])
     return best
+
+
+def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camera: CameraModel,
+                       p: Array, gaze_raw: Array, r: float, grid: int) -> tuple[Array, Array, Array]:
+    """Raw pixels (N * grid**2, 2) of square patches of half-size ``r`` around each gaze
+    point, their offsets (grid**2, 2) and the reference's values there (N, grid**2; NaN
+    off the reference), from the pyramid level of the scale they are seen at."""
+    n = len(gaze_raw)
+    g = np.linspace(-r, r, grid)
+    off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
+    ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
+    step = np.linalg.norm(ref_xy.reshape(n, grid, grid, 2)[:, :, 1:]
+                          - ref_xy.reshape(n, grid, grid, 2)[:, :, :-1], axis=-1)
+    scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
+    return raw, off, ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
+
+
+def _edge_sides(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
+                camera: CameraModel, p: Array, gaze_raw: Array, config: OcclusionConfig) -> Array:
+    """``edge_sides`` of the patches of ``edge_radius`` around each gaze point."""
+    r = config.edge_radius * camera.width
+    raw, _, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
+                                          config.edge_grid)
+    frame_vals = sample_points(frame, raw[:, 0], raw[:, 1], border=np.nan).reshape(len(gaze_raw), -1)
+    return edge_sides(frame_vals, ref_vals, config)
+
+
+def edge_sides(frame_vals: Array, ref_vals: Array, config: OcclusionConfig = OcclusionConfig()) -> Array:
+    """Per patch (rows of ``edge_grid`` x ``edge_grid`` frame and reference values, NaN
+    where unknown): 1 where a straight line splits it into a side the reference explains
+    and a smooth side and its centre is on the former, 0 on the latter, NaN where no line
+    splits it so (see ``OcclusionConfig.edge_cost_share``)."""
+    beyond, centre_beyond = _half_planes(config.edge_grid, config.edge_angles, config.edge_min_side)
+    out = np.full(len(frame_vals), np.nan)
+    for k, (f, b) in enumerate(zip(frame_vals, ref_vals, strict=True)):
+        ok = np.isfinite(f) & np.isfinite(b)
+        if ok.mean() < 0.5:
+            continue
+        moments = _moments(np.where(ok, f, 0.0), np.where(ok, b, 0.0)) * ok[:, None]
+        whole, _ = _fit(moments.sum(axis=0, keepdims=True))
+        picture, positive = _fit(moments.sum(axis=0) - beyond @ moments)
+        cost = np.where(positive, picture + _spread(beyond @ moments), np.inf)
+        j = int(np.argmin(cost))
+        if cost[j] < config.edge_cost_share * whole[0]:
+            out[k] = 0.0 if centre_beyond[j] else 1.0
+    return out
+
+
+@lru_cache(maxsize=4)
+def _half_planes(grid: int, angles: int, min_side: float) -> tuple[Array, NDArray[np.bool_]]:
+    """For each straight line across a grid x grid patch (``angles`` directions, offsets one
+    sample apart, each side at least ``min_side`` of it): the samples beyond it, as 1 and 0
+    (L, grid**2), and whether the centre is beyond it (L,)."""
+    g = np.arange(grid) - (grid - 1) / 2
+    x, y = (a.ravel() for a in np.meshgrid(g, g))
+    beyond, centre = [], []
+    for angle in np.arange(angles) * 2 * np.pi / angles:
+        along = x * np.cos(angle) + y * np.sin(angle)
+        for offset in g:
+            side = along > offset
+            if min_side <= side.mean() <= 1 - min_side:
+                beyond.append(side)
+                centre.append(offset < 0)
+    return np.array(beyond, np.float64), np.array(centre)
+
+
+def _moments(f: Array, b: Array) -> Array:
+    """Per sample (P, 6): 1, f, b, f*f, b*b, f*b; sums of rows give a region's statistics."""
+    return np.column_stack([np.ones_like(f), f, b, f * f, b * b, f * b])
+
+
+def _fit(m: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Residual sum of squares of frame values regressed on the reference's, and whether
+    they correlate positively, from summed moments (L, 6)."""
+    n = np.maximum(m[:, 0], 1.0)
+    vf = np.maximum(m[:, 3] - m[:, 1] ** 2 / n, 0.0)
+    vb = m[:, 4] - m[:, 2] ** 2 / n
+    cov = m[:, 5] - m[:, 1] * m[:, 2] / n
+    positive = (vb > 1e-6) & (cov > 0)
+    explained = np.where(positive, cov ** 2 / np.maximum(vb, 1e-6), 0.0)
+    return vf - np.minimum(explained, vf), positive
+
+
+def _spread(m: Array) -> Array:
+    """Sum of squared deviations of frame values from their mean, from summed moments."""
+    return np.maximum(m[:, 3] - m[:, 1] ** 2 / np.maximum(m[:, 0], 1.0), 0.0)
 
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
