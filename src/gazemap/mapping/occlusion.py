@@ -171,15 +171,17 @@ def edge_sides(frame_vals: Array, ref_vals: Array, config: OcclusionConfig = Occ
     and a smooth side and its centre is on the former, 0 on the latter, NaN where no line
     splits it so (see ``OcclusionConfig.edge_cost_share``)."""
     beyond, centre_beyond = _half_planes(config.edge_grid, config.edge_angles, config.edge_min_side)
-    out = np.full(len(frame_vals), np.nan)
-    for k, (f, b) in enumerate(zip(frame_vals, ref_vals, strict=True)):
-        ok = np.isfinite(f) & np.isfinite(b)
-        if ok.mean() < 0.5:
-            continue
-        moments = _moments(np.where(ok, f, 0.0), np.where(ok, b, 0.0)) * ok[:, None]
-        whole, _ = _fit(moments.sum(axis=0, keepdims=True))
-        picture, positive = _fit(moments.sum(axis=0) - beyond @ moments)
-        cost = np.where(positive, picture + _spread(beyond @ moments), np.inf)
+    n = len(frame_vals)
+    ok = np.isfinite(frame_vals) & np.isfinite(ref_vals)
+    moments = _moments(np.where(ok, frame_vals, 0.0), np.where(ok, ref_vals, 0.0)) * ok[..., None]
+    total = moments.sum(axis=1)  # (N, 6)
+    # every line's side sums of every patch at once: (L, P) @ (P, N * 6)
+    far = (beyond @ moments.transpose(1, 0, 2).reshape(beyond.shape[1], -1)).reshape(len(beyond), n, 6)
+    out = np.full(n, np.nan)
+    for k in np.nonzero(ok.mean(axis=1) >= 0.5)[0]:
+        whole, _ = _fit(total[k][None])
+        picture, positive = _fit(total[k] - far[:, k])
+        cost = np.where(positive, picture + _spread(far[:, k]), np.inf)
         j = int(np.argmin(cost))
         if cost[j] < config.edge_cost_share * whole[0]:
             out[k] = 0.0 if centre_beyond[j] else 1.0
@@ -205,8 +207,9 @@ def _half_planes(grid: int, angles: int, min_side: float) -> tuple[Array, NDArra
 
 
 def _moments(f: Array, b: Array) -> Array:
-    """Per sample (P, 6): 1, f, b, f*f, b*b, f*b; sums of rows give a region's statistics."""
-    return np.column_stack([np.ones_like(f), f, b, f * f, b * b, f * b])
+    """Per sample (..., 6): 1, f, b, f*f, b*b, f*b; sums over samples give a region's
+    statistics."""
+    return np.stack([np.ones_like(f), f, b, f * f, b * b, f * b], axis=-1)
 
 
 def _fit(m: Array) -> tuple[Array, NDArray[np.bool_]]:
