@@ -177,13 +177,13 @@ def edge_sides(frame_vals: Array, ref_vals: Array, config: OcclusionConfig = Occ
     total = moments.sum(axis=1)  # (N, 6)
     # every line's side sums of every patch at once: (L, P) @ (P, N * 6)
     far = (beyond @ moments.transpose(1, 0, 2).reshape(beyond.shape[1], -1)).reshape(len(beyond), n, 6)
+    whole, _ = _fit(total)
     out = np.full(n, np.nan)
     for k in np.nonzero(ok.mean(axis=1) >= 0.5)[0]:
-        whole, _ = _fit(total[k][None])
         picture, positive = _fit(total[k] - far[:, k])
         cost = np.where(positive, picture + _spread(far[:, k]), np.inf)
         j = int(np.argmin(cost))
-        if cost[j] < config.edge_cost_share * whole[0]:
+        if cost[j] < config.edge_cost_share * whole[k]:
             out[k] = 0.0 if centre_beyond[j] else 1.0
     return out
 
@@ -216,7 +216,7 @@ def _fit(m: Array) -> tuple[Array, NDArray[np.bool_]]:
     """Residual sum of squares of frame values regressed on the reference's, and whether
     they correlate positively, from summed moments (L, 6)."""
     n = np.maximum(m[:, 0], 1.0)
-    vf = np.maximum(m[:, 3] - m[:, 1] ** 2 / n, 0.0)
+    vf = _spread(m)
     vb = m[:, 4] - m[:, 2] ** 2 / n
     cov = m[:, 5] - m[:, 1] * m[:, 2] / n
     positive = (vb > 1e-6) & (cov > 0)
