@@ -82,11 +82,12 @@ def test_edge_sides_needs_the_picture_to_follow_the_reference_on_its_side():
     """Half of a patch is a copy of the reference, the other half flat: the centre is put on
     whichever half it lies in.  With the copy inverted (negatively correlated) no split
     holds, nor in a patch that matches the reference everywhere."""
+    g = OcclusionConfig().edge_grid
     rng = np.random.default_rng(5)
-    ref = cv2.GaussianBlur(rng.uniform(0, 255, (33, 33)).astype(np.float32), (0, 0), 1.5) * 3 - 255
-    cols = np.arange(33)[None, :] * np.ones((33, 1))
+    ref = cv2.GaussianBlur(rng.uniform(0, 255, (g, g)).astype(np.float32), (0, 0), 1.5) * 3 - 255
+    cols = np.arange(g)[None, :] * np.ones((g, 1))
     frames = []
-    for edge, sign in ((14, 1), (19, 1), (19, -1)):  # flat from column ``edge`` on
+    for edge, sign in ((g // 2 - 2, 1), (g // 2 + 3, 1), (g // 2 + 3, -1)):  # flat from column ``edge`` on
         f = np.where(cols < edge, 128 + sign * (ref - ref.mean()), 100.0)
         frames.append(f)
     frames.append(ref.copy())
