@@ -56,9 +56,9 @@ class OcclusionConfig:
     edge_below: float = 0.8
     """Patches scoring below this are tried for an outline of something in front (NCC;
     -1 = never)."""
-    edge_radius: float = 0.0125
+    edge_radius: float = 0.015625
     """Half-size of the patch split by straight lines (share of the frame width)."""
-    edge_grid: int = 33
+    edge_grid: int = 41
     """Samples per side of that patch (count); lines are one sample step apart."""
     edge_angles: int = 24
     """Directions of the lines, over the full turn (count)."""
