@@ -178,14 +178,11 @@ def edge_sides(frame_vals: Array, ref_vals: Array, config: OcclusionConfig = Occ
     # every line's side sums of every patch at once: (L, P) @ (P, N * 6)
     far = (beyond @ moments.transpose(1, 0, 2).reshape(beyond.shape[1], -1)).reshape(len(beyond), n, 6)
     whole, _ = _fit(total)
-    out = np.full(n, np.nan)
-    for k in np.nonzero(ok.mean(axis=1) >= 0.5)[0]:
-        picture, positive = _fit(total[k] - far[:, k])
-        cost = np.where(positive, picture + _spread(far[:, k]), np.inf)
-        j = int(np.argmin(cost))
-        if cost[j] < config.edge_cost_share * whole[k]:
-            out[k] = 0.0 if centre_beyond[j] else 1.0
-    return out
+    picture, positive = _fit((total[None] - far).reshape(-1, 6))
+    cost = np.where(positive, picture + _spread(far.reshape(-1, 6)), np.inf).reshape(len(beyond), n)
+    best = np.argmin(cost, axis=0)
+    split = (cost[best, np.arange(n)] < config.edge_cost_share * whole) & (ok.mean(axis=1) >= 0.5)
+    return np.where(split, np.where(centre_beyond[best], 0.0, 1.0), np.nan)
 
 
 @lru_cache(maxsize=4)
@@ -214,7 +211,7 @@ def _moments(f: Array, b: Array) -> Array:
 
 def _fit(m: Array) -> tuple[Array, NDArray[np.bool_]]:
     """Residual sum of squares of frame values regressed on the reference's, and whether
-    they correlate positively, from summed moments (L, 6)."""
+    they correlate positively, from summed moments (rows of 6)."""
     n = np.maximum(m[:, 0], 1.0)
     vf = _spread(m)
     vb = m[:, 4] - m[:, 2] ** 2 / n
