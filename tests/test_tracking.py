@@ -363,9 +363,10 @@ def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snap):
 def test_half_hidden_reference_is_kept_on_its_tracked_points(monkeypatch, points, min_kept, status):
     """Too few tracked points are left to count as strong (``min_tracked`` 24: a person
     hides most of the picture), and the re-registration and the alignment both fail.
-    With at least ``min_kept`` of them the reference stays located, at its true pose."""
+    With at least ``min_kept`` of them the reference stays located, at its true pose.
+    (Following it by its blocks in view, which would find it in this frame, is off here.)"""
     tracker, prepared = _texture_tracker()
-    tracker.cfg = TrackerConfig(min_kept=min_kept)
+    tracker.cfg = TrackerConfig(min_kept=min_kept, coast=False)
     frame_from_ref = FOLLOWED_FRAME_FROM_REF
     gray = _render(_texture(512), frame_from_ref, (1280, 720))
     tracker.gate = MotionGate(1280, 720)
@@ -486,14 +487,18 @@ def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture,
     assert peak > 0.99
 
 
-@pytest.mark.parametrize("step, realigned", [(-27.0, True), (-6.0, False)])
-def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monkeypatch, step, realigned):
+@pytest.mark.parametrize("step, coast, outcome", [(-27.0, True, "realigned"), (-6.0, False, "carried"),
+                                                 (-6.0, True, "blocks")])
+def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monkeypatch, step, coast,
+                                                                             outcome):
     """In a fast turn the tracked points run low (14, under ``min_tracked``) and their
     homography drifts (here 3 px off in the frame); keypoints fail on the smear.  Where the
     view moves by ``whole_min_motion`` or more per frame, the reference is aligned in the
     smeared frame from the tracked homography: back at its true pose, with fresh points.
-    In a slower view the tracked points carry on as they are."""
+    In a slower view its blocks put it back (:meth:`AnchorTracker._coast`); without them
+    the tracked points carry on as they are."""
     tracker, prepared, gray, frame_from_ref, _ = _blob_tracker(True, step)
+    tracker.cfg = TrackerConfig(coast=coast)
     monkeypatch.setattr(tracker, "_anchor", lambda *a: Estimate(None, 0, 0, "too few matches"))
     monkeypatch.setattr(tracker, "_align_in_place", lambda *a, **kw: False)
     monkeypatch.setattr(tracker, "_track", lambda *a: 14)
@@ -506,8 +511,10 @@ def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monk
     assert status == TRACKED
     corners = np.array([[0.0, 0.0], [384.0, 0.0], [384.0, 300.0], [0.0, 300.0]])
     err = np.linalg.norm(apply(state.h, apply(frame_from_ref, corners)) - corners, axis=1).max()
-    if realigned:
+    if outcome == "realigned":
         assert count >= tracker.cfg.min_tracked and err < 0.005 * 384
+    elif outcome == "blocks":
+        assert count == len(state.raw) >= tracker.cfg.coast_min_blocks and err < 0.005 * 384
     else:
         assert count == 14 and err > 0.015 * 384
 
@@ -530,3 +537,105 @@ def test_backfill_follows_a_half_hidden_picture_on_its_tracked_points(monkeypatc
     done = tracker._backfill(prepared, state, 3, frames, hs, st, inl)
     assert done == [2, 1, 0][:filled]
     assert (st[:3] == TRACKED).sum() == filled == np.isfinite(hs[:3]).all(axis=(1, 2)).sum()
+
+
+def _half_hidden(frame_from_ref: np.ndarray, hidden: float, smear: float = 0.0) -> np.ndarray:
+    """``_texture(512)`` seen through ``frame_from_ref`` with the left ``hidden`` share of it
+    covered by a smooth shade (someone in front), smeared by ``smear`` px of horizontal
+    motion."""
+    gray = _render(_texture(512), frame_from_ref, (1280, 720))
+    left = apply(frame_from_ref, np.array([[0.0, 256.0], [512.0, 256.0]]))[:, 0]
+    edge = int(round(left[0] + hidden * (left[1] - left[0])))
+    gray[:, :edge] = np.tile(np.linspace(60, 100, edge), (720, 1)).astype(np.uint8)
+    if smear >= 2:
+        n = int(round(smear))
+        gray = cv2.filter2D(gray, -1, np.full((1, n), 1 / n, np.float32))
+    return gray
+
+
+@pytest.mark.parametrize("hidden, coast, status", [(0.6, True, TRACKED), (0.6, False, LOST),
+                                                   (1.0, True, LOST)])
+def test_a_half_hidden_picture_is_followed_through_a_turn_by_its_blocks_in_view(
+        monkeypatch, hidden, coast, status):
+    """The view turns 22 px in a frame and someone hides 60 % of the picture: no tracked
+    point is left and every alignment of the whole picture fails.  The blocks left in view,
+    looked for where the view's motion puts them, keep it located at its true pose; with
+    ``coast`` off it is lost, and wholly hidden it is lost too."""
+    tracker, prepared = _texture_tracker()
+    tracker.cfg = TrackerConfig(coast=coast)
+    before = FOLLOWED_FRAME_FROM_REF
+    now = np.array([[1.0, 0.0, -22.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ before
+    gray = _half_hidden(now, hidden, smear=11.0)
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    tracker.gate.step = np.array([-22.0, 0.0])
+    for failing in ("_anchor", "_search"):
+        monkeypatch.setattr(tracker, failing, lambda *a: Estimate(None, 0, 0, "too few matches"))
+    monkeypatch.setattr(tracker, "_align_in_place", lambda *a, **kw: False)
+    monkeypatch.setattr(tracker, "_aligned_smeared", lambda *a: False)
+    state = _State(h=np.linalg.inv(before), since_anchor=3)
+    found, count = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
+    assert found == status
+    if status == TRACKED:
+        assert count == len(state.raw) >= TrackerConfig().coast_min_blocks
+        q = np.array([[400.0, 100.0], [400.0, 400.0], [256.0, 256.0]])  # in view, and hidden
+        assert np.linalg.norm(apply(state.h, apply(now, q)) - q, axis=1).max() < 0.5  # ref px
+        assert state.origin_gray is gray  # its points are followed from this frame on
+
+
+@pytest.mark.parametrize("coast, filled", [(True, [3, 2, 1, 0]), (False, [3])])
+def test_backfill_follows_a_half_hidden_picture_back_by_its_blocks_in_view(monkeypatch, coast, filled):
+    """A reference found in frame 4 is followed back: tracking holds into frame 3 and then
+    fails (60 % of the picture hidden), and so does every alignment.  The blocks in view,
+    looked for where the view's motion (6 px a frame) puts them, fill frames 2, 1 and 0
+    at their true poses; with ``coast`` off backfill stops at frame 3."""
+    tracker, prepared = _texture_tracker()
+    tracker.cfg = TrackerConfig(coast=coast)
+    tracker.gaze_history = deque([None] * 5, maxlen=31)
+    tracker.view_motion = deque([np.array([6.0, 0.0])] * 5, maxlen=31)
+    poses = [np.array([[1.0, 0.0, 6.0 * j], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ FOLLOWED_FRAME_FROM_REF
+             for j in range(5)]
+    frames = deque([_half_hidden(pose, 0.6) for pose in poses], maxlen=31)
+    calls = []
+
+    def track(state, *a):  # into frame 3 at its true pose, then nothing holds
+        calls.append(a)
+        if len(calls) == 1:
+            state.h = np.linalg.inv(poses[3])
+            return TrackerConfig().min_tracked
+        return 0
+
+    monkeypatch.setattr(tracker, "_track", track)
+    monkeypatch.setattr(tracker, "_realign", lambda *a: False)
+    raw = np.zeros((30, 1, 2), np.float32)
+    state = _State(h=np.linalg.inv(poses[4]), raw=raw, ref=np.zeros((30, 2)))
+    hs = np.full((5, 3, 3), np.nan)
+    st = np.array([LOST, LOST, LOST, LOST, REGISTERED], np.int8)
+    done = tracker._backfill(prepared, state, 4, frames, hs, st, np.zeros(5, np.int32))
+    assert done == filled
+    q = np.array([[400.0, 100.0], [256.0, 256.0]])
+    for j in filled:
+        assert np.linalg.norm(apply(hs[j], apply(poses[j], q)) - q, axis=1).max() < 0.5
+
+
+@pytest.mark.parametrize("moved, found", [(0.05, True), (0.15, False)])
+def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monkeypatch, moved, found):
+    """A reference lost while followed (someone stepped in front of it) is searched for with
+    SIFT in the region where it was, where the whole-frame search misses it (a small
+    picture among many): found there at its true pose once it is in view again, until the
+    view has moved ``lost_motion`` of its width or more since."""
+    tracker, prepared = _texture_tracker()
+    gray = _render(_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    tracker.gate.total = moved * 1280
+    search = _Searches(tracker, gray, None)
+    monkeypatch.setattr(search, "orb", lambda: (np.zeros((0, 2)), np.zeros((0, 32), np.uint8)))
+    was = np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ np.array([[1, 0, 6.0], [0, 1, -4.0], [0, 0, 1]])
+    state = _State(lost_h=was, motion_at_loss=0.0)
+    est = tracker._search(prepared, state, gray, search)
+    assert bool(est) == found and (state.h is not None) == found
+    if found:
+        q = np.array([[100.0, 100.0], [400.0, 300.0]])
+        assert np.linalg.norm(apply(state.h, apply(FOLLOWED_FRAME_FROM_REF, q)) - q, axis=1).max() < 0.3
+        assert state.lost_h is None

@@ -205,7 +205,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v16", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v17", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
                         {k: v for k, v in config.to_dict().items() if k != "workers"})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,

@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from .._imaging import in_mask
 from ..camera import CameraModel
 from ..references import Reference
+from .blocks import agreeing, block_shifts
 from .config import TrackerConfig
 from .features import Features, OrbIndex, ReferenceIndex, detect, detect_orb
 from .homography import Estimate, apply, estimate, plausible
@@ -110,6 +111,11 @@ def _extrapolate(later: list[Array]) -> Array | None:
         return None
     h = h0 @ step
     return h / h[2, 2]
+
+
+def _translation(v: Array) -> Array:
+    """The 2 x 3 affine map moving by ``v`` (px)."""
+    return np.array([[1.0, 0.0, v[0]], [0.0, 1.0, v[1]]])
 
 
 def _line_kernel(v: Array) -> NDArray[np.float32]:
@@ -238,6 +244,9 @@ class _State:
     motion_at_window: float = -1e18
     view_at_search: NDArray[np.uint8] | None = None
     view_at_window: NDArray[np.uint8] | None = None
+    coasted: int = 0  # frames followed by blocks (:meth:`AnchorTracker._coast`) since the last alignment
+    lost_h: Array | None = None  # h where it was last followed, when that was lost
+    motion_at_loss: float = 0.0  # MotionGate.total then
 
     def saved(self) -> tuple[Array | None, NDArray[np.float32], Array, NDArray[np.float32]]:
         """The homography and tracked points, to put back with :meth:`restore`."""
@@ -317,6 +326,9 @@ class AnchorTracker:
                  config: TrackerConfig = TrackerConfig()):
         self.camera, self.p, self.refs, self.cfg = camera, p, references, config
         self._px = camera.width / 1280.0  # thresholds are given at 1280 px width
+        # the chunk's last frames: undistorted gaze, and the view's motion into each (px)
+        self.gaze_history: deque[Array | None] = deque(maxlen=config.backfill_frames + 1)
+        self.view_motion: deque[Array] = deque(maxlen=config.backfill_frames + 1)
 
     # ------------------------------------------------------------------ public
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
@@ -337,7 +349,8 @@ class AnchorTracker:
         states = {n: _State() for n in names}
         self.gate = MotionGate(self.camera.width, self.camera.height)
         history: deque[NDArray[np.uint8]] = deque(maxlen=self.cfg.backfill_frames + 1)
-        self.gaze_history: deque[Array | None] = deque(maxlen=self.cfg.backfill_frames + 1)
+        self.gaze_history.clear()
+        self.view_motion.clear()
         prev = None
         for index, frame in frames:
             k = index - start
@@ -348,6 +361,7 @@ class AnchorTracker:
             gray = np.ascontiguousarray(frame)
             history.append(gray)
             self.gate.update(gray)
+            self.view_motion.append(self.gate.step.copy())
             gaze = gaze_at(index) if gaze_at is not None else None
             self.gaze_history.append(None if gaze is None else
                                      self.camera.undistorted_from_raw(gaze[None], self.p)[0])
@@ -390,6 +404,10 @@ class AnchorTracker:
             if count < self.cfg.min_tracked:
                 tracked = back.saved()
                 if self._realign(ref, back, frames[-step - 1], later, step):
+                    count = len(back.raw)
+                elif self.cfg.coast and self._coast_back(ref, back, frames[-step - 1],
+                                                         tracked[0] if count >= self.cfg.min_kept else None,
+                                                         later[0], step):
                     count = len(back.raw)
                 elif count >= self.cfg.min_kept:  # partly hidden (a person in front): follow on
                     back.restore(tracked)
@@ -456,8 +474,11 @@ class AnchorTracker:
                 return TRACKED, len(s.raw)
             if self._align_in_place(ref, s, gray):
                 return TRACKED, len(s.raw)
+            if cfg.coast and self._coast_on(ref, s, gray, tracked >= cfg.min_kept):
+                return TRACKED, len(s.raw)
             if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
                 return TRACKED, tracked
+            s.lost_h, s.motion_at_loss = s.h, self.gate.total
             s.h = None
             s.since_search = cfg.search_max_interval  # search again at once
         if s.h is None and self._search_due(s):
@@ -472,6 +493,106 @@ class AnchorTracker:
         if cfg.snap and tracked:
             self._snap(ref, s, gray)
         return TRACKED, tracked
+
+    def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], predicted: Array | None,
+               motion: Array) -> bool:
+        """Follow the reference by the blocks of it left in view (:meth:`_blocks_moved`),
+        from where it is ``predicted``, again from each result (``coast_passes`` in all)
+        until the blocks move it less than ``coast_settled_px``; their last places become
+        its tracked points.  For a small picture half hidden by people while the view
+        turns, whose tracked points die in the smear and whose hidden part spoils every
+        alignment of the whole picture.  Where it does not settle the state is left as it
+        was."""
+        cfg = self.cfg
+        if s.coasted >= cfg.coast_max_frames:
+            return False
+        h, shares = predicted, cfg.blur_shares
+        for _ in range(cfg.coast_passes):
+            if h is None:
+                return False
+            moved = self._blocks_moved(ref, gray, h, motion, shares)
+            if moved is None:
+                return False
+            h, frame_xy, ref_xy, share, change = moved
+            shares = (share,)
+            if change < cfg.coast_settled_px:
+                break
+        else:
+            return False
+        s.h = h
+        s.raw = frame_xy.astype(np.float32).reshape(-1, 1, 2)
+        s.ref = ref_xy
+        s.velocity = np.zeros_like(s.raw)
+        s.origin, s.origin_gray = s.raw.copy(), gray
+        s.coasted += 1
+        return True
+
+    def _blocks_moved(self, ref: PreparedReference, gray: NDArray[np.uint8], h: Array, motion: Array,
+                      shares: tuple[float, ...]) -> tuple[Array, Array, Array, float, float] | None:
+        """The reference warped into the frame by ``h`` and smeared along each of ``shares``
+        of its ``motion`` between frames (px, a vector) in turn, each of its blocks is looked
+        for around its place (:func:`~gazemap.tracking.blocks.block_shifts`); where enough
+        agree on one move (:func:`~gazemap.tracking.blocks.agreeing`: a similarity, a shift
+        where few hold), that move carries it.  Returns the moved ``ref_from_undistorted``,
+        the agreeing blocks' places in the frame and their reference coordinates, the share that held and how
+        far the map moved them (the largest move of an agreeing block, px); None where
+        too few agree."""
+        cfg = self.cfg
+        view = self._warp_reference(ref, h, gray)
+        if view is None:
+            return None
+        (x0, y0), crop, warped, inside, mx, my = view
+        reach = max(2, int(round(cfg.coast_reach_px * self._px)))
+        block = max(8, int(round(cfg.coast_block_px * self._px)))
+        for share in shares:
+            smeared, mask = _smeared(warped, inside, motion * share)
+            smeared = _match_levels(smeared, crop, mask > 0)
+            shifts = block_shifts(smeared, mask, gray, (x0, y0), block, reach, cfg.coast_min_texture)
+            agree, moved = agreeing(shifts, cfg.coast_min_score, cfg.coast_agree_px, cfg.coast_affine_blocks)
+            n = int(agree.sum())
+            if n >= max(cfg.coast_min_blocks, cfg.coast_min_share * len(shifts)):
+                break
+        else:
+            return None
+        centre, shift = shifts[agree, :2], shifts[agree, 2:4]
+        out = self._moved(ref, h, moved)
+        if out is None or not self._validated(Estimate(out, n, n), ref):
+            return None
+        frame_xy = centre + shift
+        change = float(np.linalg.norm(centre @ moved[:, :2].T + moved[:, 2] - centre, axis=1).max())
+        ref_xy = _ref_coords(mx, my, centre - [x0, y0]).astype(np.float64)
+        return out, frame_xy, ref_xy, share, change
+
+    def _coast_back(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], h_tracked: Array | None,
+                    h_next: Array, step: int) -> bool:
+        """:meth:`_coast` into the frame ``step`` frames before the newest in backfill, from
+        where the tracked points put the reference (``h_tracked``) or else from the next
+        frame's place (``h_next``) moved back as the view moved between the two."""
+        if len(self.view_motion) <= step:
+            return False
+        motion = self.view_motion[-step]  # from this frame to the next
+        h = h_tracked if h_tracked is not None else self._moved(ref, h_next, _translation(-motion))
+        return self._coast(ref, s, gray, h, motion)
+
+    def _coast_on(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: bool) -> bool:
+        """:meth:`_coast` in this frame, from where the tracked points put the reference
+        (``tracked``) or else from the last frame's place moved as the view moved."""
+        assert s.h is not None
+        motion = self.gate.step
+        h = s.h if tracked else self._moved(ref, s.h, _translation(motion))
+        return self._coast(ref, s, gray, h, motion)
+
+    def _moved(self, ref: PreparedReference, h: Array, affine: Array) -> Array | None:
+        """``ref_from_undistorted`` of the reference moved in the raw frame by the 2 x 3
+        ``affine`` map; None where its outline leaves the lens's reach."""
+        raw = self._outline_raw(ref, h)
+        moved = raw @ affine[:, :2].T + affine[:, 2]
+        und = self.camera.undistorted_from_raw(moved, self.p)
+        ok = np.isfinite(und).all(axis=1)
+        if ok.sum() < 4:
+            return None
+        out, _ = cv2.findHomography(und[ok], ref.outline[ok], 0)
+        return None if out is None else out / out[2, 2]
 
     def _moving_fast(self) -> bool:
         """Whether the view moves by ``whole_min_motion`` of its width or more per frame."""
@@ -494,6 +615,13 @@ class AnchorTracker:
         if est:
             return est
         cfg = self.cfg
+        if s.lost_h is not None and self.gate.total - s.motion_at_loss > cfg.lost_motion * self.camera.width:
+            s.lost_h = None  # the view has moved on from where it was lost
+        if s.lost_h is not None:
+            est = self._anchor(ref, s, gray, s.lost_h)
+            if est:
+                s.lost_h = None
+                return est
         moved = self.gate.total - s.motion_at_window >= cfg.window_motion * self.camera.width
         changed = self.gate.changed(s.view_at_window, cfg.window_change)
         if not (moved or changed or s.since_window >= cfg.window_max_interval):
@@ -675,10 +803,13 @@ class AnchorTracker:
         return x0, y0, x1, y1
 
     # ------------------------------------------------------------------ registration
-    def _anchor(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> Estimate:
-        """Register in the region where the reference is expected, at full resolution."""
-        assert s.h is not None
-        box = self._region(ref, s.h, pad=0.15)
+    def _anchor(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                h: Array | None = None) -> Estimate:
+        """Register in the region where the reference is expected (by ``s.h``, or ``h``),
+        at full resolution."""
+        h = s.h if h is None else h
+        assert h is not None
+        box = self._region(ref, h, pad=0.15)
         if box is None:
             return Estimate(None, 0, 0, "reference out of view")
         x0, y0, x1, y1 = box
@@ -968,6 +1099,7 @@ class AnchorTracker:
         s.ref = ref_xy[keep]
         s.velocity = np.zeros_like(s.raw)
         s.origin = None
+        s.coasted = 0
         return True
 
     def _refine_ecc(self, ref: PreparedReference, s: _State, warped: NDArray[np.uint8],
@@ -1048,7 +1180,7 @@ class AnchorTracker:
         raw = self._outline_raw(ref, s.h)
         ok = np.isfinite(raw).all(axis=1)
         s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
-        s.velocity, s.origin = s.raw.copy(), None
+        s.velocity, s.origin, s.coasted = s.raw.copy(), None, 0
         if ok.sum() < 3:
             return
         x0, y0, x1, y1 = self._crop(raw[ok], margin=0.0)

@@ -105,6 +105,12 @@ class TrackerConfig:
     (``backfill_frames``); 5 instead of 3, with the search at once when motion blur has
     passed, located as much on the synthetic scenes and the one-reference job ran ~40 %
     faster."""
+    lost_motion: float = 0.1
+    """A reference lost while followed (someone stepped in front of it) is searched for
+    with SIFT where it was, too, until the view has moved this far since (share of the
+    width): a small picture that ORB misses in the whole frame was otherwise found again
+    only once the gaze came back to it (seed-4 crowd's coffee, lost 100 frames in full
+    view) (share)."""
     search_max_interval: int = 15
     """Most frames between searches, even when the view has not changed (frames)."""
     search_motion: float = 0.03
@@ -154,6 +160,39 @@ class TrackerConfig:
     """Smallest correlation of the frame with the warped reference for a dense alignment
     to count: a registration polished after its corners, a smeared frame in backfill, or
     where corners slide along edges (ECC's coefficient, -1..1)."""
+    coast: bool = True
+    """Follow a reference whose tracked points ran out and that no alignment of the whole
+    picture finds, by the blocks of it left in view (:meth:`AnchorTracker._coast`): a
+    small picture half hidden by people while the view turns."""
+    coast_block_px: float = 24.0
+    """Side of the blocks matched (px at 1280 px width)."""
+    coast_reach_px: float = 24.0
+    """How far each block is looked for around where the view's motion puts it (px at
+    1280 px width)."""
+    coast_min_texture: float = 6.0
+    """Smallest spread of a block's grey levels for it to be matched (grey levels)."""
+    coast_min_score: float = 0.75
+    """Smallest correlation of a block at its place for it to count (-1..1)."""
+    coast_agree_px: float = 2.0
+    """Largest difference between the shifts of blocks that agree (px)."""
+    coast_min_blocks: int = 5
+    """Fewest agreeing blocks that keep the reference located (count)."""
+    coast_min_share: float = 0.1
+    """Fewest agreeing blocks as a share of the blocks matched (share)."""
+    coast_passes: int = 3
+    """Block matchings made, each from the last one's result, for the reference to settle
+    (count)."""
+    coast_settled_px: float = 1.0
+    """Largest move of a corner of the reference in the last block matching for it to
+    count as settled (px)."""
+    coast_max_frames: int = 12
+    """Most frames a reference is followed that way before it must be aligned again: each
+    block matching starts where the last one left it, so errors the blocks cannot see (a
+    soft picture along a smear) add up (frames)."""
+    coast_affine_blocks: int = 12
+    """Blocks that correlate (``coast_min_score``) from which the move they agree on is a
+    similarity (RANSAC): the expected place's size and turn corrected too (count); fewer
+    give a shift."""
     # --- work split -----------------------------------------------------------------
     chunk_frames: int = 300
     """Frames per independent work unit; each starts with a fresh search (frames)."""
