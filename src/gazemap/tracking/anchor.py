@@ -15,13 +15,16 @@ Per reference and frame:
    and new corners are seeded from that.  Where that fails, and whenever tracking
    weakens, the frame is registered afresh against the reference's own features
    (RootSIFT, FLANN, ratio test, MAGSAC) in the region where the reference is expected,
-   then aligned the same way.  Where both fail while at least ``min_kept`` tracked points
-   hold (someone in front of part of the picture), it stays located on them.
+   then aligned the same way.  Where both fail (someone in front of part of the picture,
+   often in a turn that smears it), the blocks of it left in view carry it where enough
+   of them agree on one move (:mod:`~gazemap.tracking.blocks`), and failing that it stays
+   located on its tracked points while at least ``min_kept`` hold.
 3. **Search.** A reference that is not located is searched for in the whole frame with
-   ORB, and around the gaze point with SIFT, so one that leaves view and comes back is
-   found again.  A search is repeated only when the view has moved since the last one
-   (sparse flow at quarter resolution measures it) or after ``search_max_interval``
-   frames: a still view that showed nothing shows nothing new.
+   ORB, around the gaze point with SIFT and, when it was lost while followed, with SIFT
+   where it was, so one that leaves view or is hidden and comes back is found again.  A
+   search is repeated only when the view has moved since the last one (sparse flow at
+   quarter resolution measures it) or after ``search_max_interval`` frames: a still view
+   that showed nothing shows nothing new.
 
 Every homography is validated: inlier count and share, a convex, unmirrored, not too
 small or oblique outline, the reference in front of the camera.  Keypoints are
@@ -534,8 +537,8 @@ class AnchorTracker:
         for around its place (:func:`~gazemap.tracking.blocks.block_shifts`); where enough
         agree on one move (:func:`~gazemap.tracking.blocks.agreeing`: a similarity, a shift
         where few hold), that move carries it.  Returns the moved ``ref_from_undistorted``,
-        the agreeing blocks' places in the frame and their reference coordinates, the share that held and how
-        far the map moved them (the largest move of an agreeing block, px); None where
+        the agreeing blocks' places in the frame and their reference coordinates, the share
+        that held and how far the map moved them (the largest move of an agreeing block, px); None where
         too few agree."""
         cfg = self.cfg
         view = self._warp_reference(ref, h, gray)
