@@ -635,7 +635,7 @@ def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monk
     state = _State(lost_h=was, motion_at_loss=0.0)
     est = tracker._search(prepared, state, gray, search)
     assert bool(est) == found and (state.h is not None) == found
+    assert state.lost_h is None  # found there, or the view has moved on from it
     if found:
         q = np.array([[100.0, 100.0], [400.0, 300.0]])
         assert np.linalg.norm(apply(state.h, apply(FOLLOWED_FRAME_FROM_REF, q)) - q, axis=1).max() < 0.3
-        assert state.lost_h is None

@@ -408,9 +408,9 @@ class AnchorTracker:
                 tracked = back.saved()
                 if self._realign(ref, back, frames[-step - 1], later, step):
                     count = len(back.raw)
-                elif self.cfg.coast and self._coast_back(ref, back, frames[-step - 1],
-                                                         tracked[0] if count >= self.cfg.min_kept else None,
-                                                         later[0], step):
+                elif (self.cfg.coast and len(self.view_motion) > step  # motion from this frame to the next
+                      and self._coast(ref, back, frames[-step - 1], tracked[0] if count >= self.cfg.min_kept
+                                      else None, later[0], -self.view_motion[-step])):
                     count = len(back.raw)
                 elif count >= self.cfg.min_kept:  # partly hidden (a person in front): follow on
                     back.restore(tracked)
@@ -477,7 +477,8 @@ class AnchorTracker:
                 return TRACKED, len(s.raw)
             if self._align_in_place(ref, s, gray):
                 return TRACKED, len(s.raw)
-            if cfg.coast and self._coast_on(ref, s, gray, tracked >= cfg.min_kept):
+            if cfg.coast and self._coast(ref, s, gray, s.h if tracked >= cfg.min_kept else None, s.h,
+                                         self.gate.step):
                 return TRACKED, len(s.raw)
             if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
                 return TRACKED, tracked
@@ -497,22 +498,22 @@ class AnchorTracker:
             self._snap(ref, s, gray)
         return TRACKED, tracked
 
-    def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], predicted: Array | None,
-               motion: Array) -> bool:
+    def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: Array | None,
+               last: Array, motion: Array) -> bool:
         """Follow the reference by the blocks of it left in view (:meth:`_blocks_moved`),
-        from where it is ``predicted``, again from each result (``coast_passes`` in all)
-        until the blocks move it less than ``coast_settled_px``; their last places become
-        its tracked points.  For a small picture half hidden by people while the view
-        turns, whose tracked points die in the smear and whose hidden part spoils every
-        alignment of the whole picture.  Where it does not settle the state is left as it
-        was."""
+        from where the ``tracked`` points put it or else from its ``last`` place (the
+        neighbouring frame's) moved by ``motion`` (px, a vector: the view's, from there to
+        here), again from each result (``coast_passes`` in all) until the blocks move it
+        less than ``coast_settled_px``; their last places become its tracked points.  For
+        a small picture half hidden by people while the view turns, whose tracked points
+        die in the smear and whose hidden part spoils every alignment of the whole picture.
+        Where it does not settle the state is left as it was."""
         cfg = self.cfg
-        if s.coasted >= cfg.coast_max_frames:
+        h = tracked if tracked is not None else self._moved(ref, last, _translation(motion))
+        if s.coasted >= cfg.coast_max_frames or h is None:
             return False
-        h, shares = predicted, cfg.blur_shares
+        shares = cfg.blur_shares
         for _ in range(cfg.coast_passes):
-            if h is None:
-                return False
             moved = self._blocks_moved(ref, gray, h, motion, shares)
             if moved is None:
                 return False
@@ -538,8 +539,8 @@ class AnchorTracker:
         agree on one move (:func:`~gazemap.tracking.blocks.agreeing`: a similarity, a shift
         where few hold), that move carries it.  Returns the moved ``ref_from_undistorted``,
         the agreeing blocks' places in the frame and their reference coordinates, the share
-        that held and how far the map moved them (the largest move of an agreeing block, px); None where
-        too few agree."""
+        that held and how far the map moved them (the largest move of an agreeing block,
+        px); None where too few agree."""
         cfg = self.cfg
         view = self._warp_reference(ref, h, gray)
         if view is None:
@@ -549,6 +550,8 @@ class AnchorTracker:
         block = max(8, int(round(cfg.coast_block_px * self._px)))
         for share in shares:
             smeared, mask = _smeared(warped, inside, motion * share)
+            if not mask.any():  # a small picture, eroded away by a long smear: no block to match
+                continue
             smeared = _match_levels(smeared, crop, mask > 0)
             shifts = block_shifts(smeared, mask, gray, (x0, y0), block, reach, cfg.coast_min_texture)
             agree, moved = agreeing(shifts, cfg.coast_min_score, cfg.coast_agree_px, cfg.coast_affine_blocks)
@@ -565,25 +568,6 @@ class AnchorTracker:
         change = float(np.linalg.norm(centre @ moved[:, :2].T + moved[:, 2] - centre, axis=1).max())
         ref_xy = _ref_coords(mx, my, centre - [x0, y0]).astype(np.float64)
         return out, frame_xy, ref_xy, share, change
-
-    def _coast_back(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], h_tracked: Array | None,
-                    h_next: Array, step: int) -> bool:
-        """:meth:`_coast` into the frame ``step`` frames before the newest in backfill, from
-        where the tracked points put the reference (``h_tracked``) or else from the next
-        frame's place (``h_next``) moved back as the view moved between the two."""
-        if len(self.view_motion) <= step:
-            return False
-        motion = self.view_motion[-step]  # from this frame to the next
-        h = h_tracked if h_tracked is not None else self._moved(ref, h_next, _translation(-motion))
-        return self._coast(ref, s, gray, h, motion)
-
-    def _coast_on(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: bool) -> bool:
-        """:meth:`_coast` in this frame, from where the tracked points put the reference
-        (``tracked``) or else from the last frame's place moved as the view moved."""
-        assert s.h is not None
-        motion = self.gate.step
-        h = s.h if tracked else self._moved(ref, s.h, _translation(motion))
-        return self._coast(ref, s, gray, h, motion)
 
     def _moved(self, ref: PreparedReference, h: Array, affine: Array) -> Array | None:
         """``ref_from_undistorted`` of the reference moved in the raw frame by the 2 x 3
