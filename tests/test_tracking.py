@@ -639,3 +639,56 @@ def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monk
     if found:
         q = np.array([[100.0, 100.0], [400.0, 300.0]])
         assert np.linalg.norm(apply(state.h, apply(FOLLOWED_FRAME_FROM_REF, q)) - q, axis=1).max() < 0.3
+
+
+def _settle_scene(start: int, step: float = 40.0) -> tuple[
+        AnchorTracker, PreparedReference, _State, deque, np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Frames 0..5 of the texture moving ``step`` px a frame, registered at ``start`` and at
+    5 at their true poses; the frames between tracked by homographies whose points slid
+    2 px more on the picture with each frame."""
+    tracker, prepared = _texture_tracker()
+    poses = [np.array([[1.0, 0.0, step * j], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ FOLLOWED_FRAME_FROM_REF
+             for j in range(6)]
+    tracker.view_motion = deque([np.array([step, 0.0])] * 6, maxlen=31)
+    history = deque([_render(_texture(512), pose, (1280, 720)) for pose in poses], maxlen=31)
+    slid = [np.array([[1.0, 0.0, 2.0 * (j - start)], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) for j in range(6)]
+    hs = np.array([s @ np.linalg.inv(pose) for s, pose in zip(slid, poses, strict=True)])
+    st = np.array([LOST] * start + [REGISTERED] + [TRACKED] * (4 - start) + [REGISTERED], np.int8)
+    state = _State(h=np.linalg.inv(poses[5]))
+    tracker._seed_confirmed(prepared, state, history[-1])
+    return tracker, prepared, state, history, hs, st, poses
+
+
+@pytest.mark.parametrize("start", [0, 2])
+def test_frames_tracked_between_registrations_are_settled_back(start):
+    """Where the registration of frame 5 finds the reference off where tracking had it (its
+    points lost in a fast turn, so no tracked estimate to compare), it is followed back from
+    there and each frame tracked since the previous registration is put between the two
+    estimates, the nearer registration weighing more (weights growing with the square of
+    the distance): the slid frames come within 0.3 px of that blend, nearer the truth."""
+    tracker, prepared, state, history, hs, st, poses = _settle_scene(start)
+    before = hs.copy()
+    moved = tracker._settle_back(prepared, state, 5, history, hs, st)
+    assert moved == list(range(4, start, -1))
+    q = np.array([[256.0, 256.0]])
+    for j in range(start + 1, 5):
+        err = np.linalg.norm(apply(hs[j], apply(poses[j], q)) - q)
+        w = (j - start) ** 2 / ((j - start) ** 2 + (5 - j) ** 2)
+        assert abs(err - (1 - w) * 2.0 * (j - start)) < 0.3
+        assert np.linalg.norm(apply(before[j], apply(poses[j], q)) - q) == pytest.approx(2.0 * (j - start))
+    assert np.array_equal(hs[[start, 5]], before[[start, 5]])
+
+
+@pytest.mark.parametrize("case", ["agreed", "no registration before", "slow view"])
+def test_frames_are_not_settled_back_where_tracking_agreed_or_nothing_anchors_them(case):
+    """Tracking put frame 5 where its registration did (within ``settle_min_px``), the
+    frames before were found without a registration to start from, or the view moved less
+    than ``settle_min_motion`` a frame (no smear for points to slide in): nothing is moved."""
+    tracker, prepared, state, history, hs, st, _ = _settle_scene(0, 30.0 if case == "slow view" else 40.0)
+    if case == "agreed":
+        state.predicted = state.h @ np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    else:
+        st[0] = LOST
+    before = hs.copy()
+    assert tracker._settle_back(prepared, state, 5, history, hs, st) == []
+    assert np.array_equal(hs, before)

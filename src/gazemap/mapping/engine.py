@@ -205,7 +205,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v17", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v18", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
                         {k: v for k, v in config.to_dict().items() if k != "workers"})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
@@ -361,8 +361,7 @@ class _Job:
                                              core=count)
         out: dict[str, dict[str, np.ndarray]] = {}
         for n in names:
-            idx = np.concatenate([s[0] for s in scores[n]]) if scores[n] else np.zeros(0, np.intp)
-            val = np.concatenate([s[1] for s in scores[n]]) if scores[n] else np.zeros(0)
+            idx, val = _latest(scores[n])
             out[n] = {"h": res.homographies[n][:count], "s": res.status[n][:count],
                       "i": res.inliers[n][:count], "oi": idx, "ov": val}
         return out
@@ -400,6 +399,17 @@ class _Job:
 
 
 Frames = Iterator[tuple[int, NDArray[np.uint8]]]
+
+
+def _latest(scores: list[tuple[NDArray[np.intp], Array]]) -> tuple[NDArray[np.intp], Array]:
+    """The occlusion scores of each sample, the latest where a frame was scored again
+    (its homography moved by the tracker afterwards)."""
+    if not scores:
+        return np.zeros(0, np.intp), np.zeros(0)
+    idx = np.concatenate([s[0] for s in scores])
+    val = np.concatenate([s[1] for s in scores])
+    last = len(idx) - 1 - np.unique(idx[::-1], return_index=True)[1]
+    return idx[last], val[last]
 
 
 def _runs(chunks: list[int], pieces: int) -> list[list[int]]:

@@ -153,6 +153,12 @@ def _smeared(warped: NDArray[np.uint8], inside: NDArray[np.uint8],
     return warped, inside
 
 
+def _from_corners(src: Array, dst: Array) -> Array:
+    """The homography taking four points ``src`` to ``dst``, normalized."""
+    h = cv2.getPerspectiveTransform(np.asarray(src, np.float32), np.asarray(dst, np.float32))
+    return h / h[2, 2]
+
+
 def _box_around(xy: Array, half: float, width: int, height: int) -> tuple[int, int, int, int] | None:
     """The box of ``half`` px each side of ``xy`` within a width x height frame
     (x0, y0, x1, y1), or None where less than 32 px of it is left either way."""
@@ -250,6 +256,7 @@ class _State:
     coasted: int = 0  # frames followed by blocks (:meth:`AnchorTracker._coast`) since the last alignment
     lost_h: Array | None = None  # h where it was last followed, when that was lost
     motion_at_loss: float = 0.0  # MotionGate.total then
+    predicted: Array | None = None  # this frame's h from its tracked points, before any registration
 
     def saved(self) -> tuple[Array | None, NDArray[np.float32], Array, NDArray[np.float32]]:
         """The homography and tracked points, to put back with :meth:`restore`."""
@@ -376,11 +383,14 @@ class AnchorTracker:
                 st[n][k], inl[n][k] = status, count_in
                 if states[n].h is not None and status != LOST:
                     hs[n][k] = states[n].h
+                filled: list[int] = []
                 if status == REGISTERED and k > 0 and st[n][k - 1] == LOST:
                     filled = self._backfill(ref, states[n], k, history, hs[n], st[n], inl[n])
-                    if on_frame is not None:
-                        for j in filled:  # let the caller see the frames now located
-                            on_frame(start + j, history[j - k - 1], {n: hs[n][j]})
+                elif status == REGISTERED and k > 0 and st[n][k - 1] == TRACKED and self.cfg.settle_back:
+                    filled = self._settle_back(ref, states[n], k, history, hs[n], st[n])
+                if on_frame is not None:
+                    for j in filled:  # let the caller see the frames now located or moved
+                        on_frame(start + j, history[j - k - 1], {n: hs[n][j]})
             prev = gray
             if on_frame is not None:
                 on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
@@ -422,6 +432,60 @@ class AnchorTracker:
             filled.append(j)
         return filled
 
+    def _settle_back(self, ref: PreparedReference, s: _State, k: int, history: deque[NDArray[np.uint8]],
+                     hs: Array, st: NDArray[np.int8]) -> list[int]:
+        """Where the registration of frame ``k`` may find the reference off where its
+        tracked points put it (they did by ``settle_min_px`` or more, or were lost), follow
+        it back from there through the frames tracked since the previous registration, and
+        put each between the two estimates by the share of the way it lies from the
+        previous registration to this one: points followed from a registration through a
+        smear slide on the picture a little more with each frame (seed-5 fast's retina 1.3
+        -> 6.4 % of its width over six frames of a slowing turn, put right at once by the
+        next registration), and those followed back from this one are the better the
+        nearer it.  Stops where following back fails or agrees with the frame's estimate;
+        returns the frames moved."""
+        cfg = self.cfg
+        a = k - 1
+        while a >= 0 and st[a] == TRACKED and k - a <= cfg.backfill_frames:
+            a -= 1
+        if s.h is None or a < 0 or st[a] != REGISTERED or a == k - 1:
+            return []
+        motion = list(self.view_motion)[-(k - a):]
+        if max(np.hypot(*m) for m in motion) < cfg.settle_min_motion * self.camera.width:
+            return []
+        if s.predicted is not None and self._disagreement(ref, s.predicted, s.h) < cfg.settle_min_px:
+            return []
+        back = _State(s.h, s.raw.copy(), s.ref.copy(), np.zeros_like(s.raw), s.raw.copy(), history[-1])
+        moved: list[int] = []
+        for j in range(k - 1, a, -1):
+            if len(back.raw) < cfg.min_kept or self._track(back, history[j - k], history[j - k - 1],
+                                                           ref) < cfg.min_kept:
+                break
+            assert back.h is not None
+            if j == k - 1 and self._disagreement(ref, hs[j], back.h) < cfg.settle_min_px:
+                break
+            share = (j - a) ** 2 / ((j - a) ** 2 + (k - j) ** 2)
+            here = ((1 - share) * apply(np.linalg.inv(hs[j]), ref.region)
+                    + share * apply(np.linalg.inv(back.h), ref.region))
+            before, hs[j] = hs[j].copy(), _from_corners(here, ref.region)
+            moved.append(j)
+        if moved and moved[-1] > a + 1:  # followed back part of the way: slide the rest alike
+            m = moved[-1]
+            slid = apply(hs[m] @ np.linalg.inv(before), ref.region)
+            for j in range(a + 1, m):
+                share = (j - a) / (m - a)
+                fix = _from_corners(ref.region, (1 - share) * ref.region + share * slid)
+                hs[j] = fix @ hs[j]
+                hs[j] /= hs[j][2, 2]
+                moved.append(j)
+        return moved
+
+    def _disagreement(self, ref: PreparedReference, h: Array, other: Array) -> float:
+        """How far apart two homographies put the reference's corners in the frame
+        (undistorted px at 1280)."""
+        return float(np.abs(apply(np.linalg.inv(h), ref.region)
+                            - apply(np.linalg.inv(other), ref.region)).max()) / self._px
+
     def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
                   ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int]]:
         """Follow a reference located by ``h`` in the first of ``frames`` into the next
@@ -459,8 +523,11 @@ class AnchorTracker:
               prev: NDArray[np.uint8] | None, search: _Searches) -> tuple[int, int]:
         cfg = self.cfg
         tracked = 0
+        s.predicted = None
         if s.h is not None and prev is not None and len(s.raw):
             tracked = self._track(s, prev, gray, ref)
+            if tracked >= cfg.min_kept:
+                s.predicted = s.h.copy()
         s.since_anchor += 1
         s.since_search += 1
         s.since_window += 1

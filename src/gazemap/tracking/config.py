@@ -137,6 +137,18 @@ class TrackerConfig:
     """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
     backfill_frames: int = 30
     """Frames a newly found reference is tracked back through, where it was missed (frames)."""
+    settle_back: bool = True
+    """Where a registration finds a reference off where its tracked points put it, the
+    frames tracked since the previous registration are moved towards it, by the share of
+    the way they lie between the two (:meth:`AnchorTracker._settle_back`)."""
+    settle_min_motion: float = 0.03
+    """... only where the view moved this much in a frame since the previous registration
+    (share of the width per frame): a smear that the points slide in.  In slower views a
+    disagreement comes rather from someone in front, whom points followed back cling to
+    (seed-7 crowd: p95 0.48 -> 0.67 % of the width when settled back there too) (share)."""
+    settle_min_px: float = 1.0
+    """Smallest disagreement of tracked and registered outline that is settled back
+    (undistorted px at 1280): below it, tracking was as good as a registration."""
     blur_shares: tuple[float, ...] = (0.33, 0.66)
     """Shares of the motion between frames tried as the length of the motion blur when a
     smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
