@@ -435,15 +435,18 @@ class AnchorTracker:
     def _settle_back(self, ref: PreparedReference, s: _State, k: int, history: deque[NDArray[np.uint8]],
                      hs: Array, st: NDArray[np.int8]) -> list[int]:
         """Where the registration of frame ``k`` may find the reference off where its
-        tracked points put it (they did by ``settle_min_px`` or more, or were lost), follow
-        it back from there through the frames tracked since the previous registration, and
-        put each between the two estimates by the share of the way it lies from the
-        previous registration to this one: points followed from a registration through a
+        tracked points put it (they did by ``settle_min_px`` or more, or were lost) after
+        the view moved ``settle_min_motion`` or more in a frame, follow it back from there
+        through the frames tracked since the previous registration, and put each between
+        its two estimates, the one followed back weighing ``d_fwd² / (d_fwd² + d_back²)``
+        (d: frames from each registration): points followed from a registration through a
         smear slide on the picture a little more with each frame (seed-5 fast's retina 1.3
         -> 6.4 % of its width over six frames of a slowing turn, put right at once by the
         next registration), and those followed back from this one are the better the
-        nearer it.  Stops where following back fails or agrees with the frame's estimate;
-        returns the frames moved."""
+        nearer it.  Where following back fails part of the way, the frames before are slid
+        on the reference by their share of the correction where it stopped; where it
+        agrees with the frame's estimate at once, nothing is moved.  Returns the frames
+        moved."""
         cfg = self.cfg
         a = k - 1
         while a >= 0 and st[a] == TRACKED and k - a <= cfg.backfill_frames:
@@ -451,7 +454,7 @@ class AnchorTracker:
         if s.h is None or a < 0 or st[a] != REGISTERED or a == k - 1:
             return []
         motion = list(self.view_motion)[-(k - a):]
-        if max(np.hypot(*m) for m in motion) < cfg.settle_min_motion * self.camera.width:
+        if max((np.hypot(*m) for m in motion), default=0.0) < cfg.settle_min_motion * self.camera.width:
             return []
         if s.predicted is not None and self._disagreement(ref, s.predicted, s.h) < cfg.settle_min_px:
             return []
@@ -474,9 +477,8 @@ class AnchorTracker:
             slid = apply(hs[m] @ np.linalg.inv(before), ref.region)
             for j in range(a + 1, m):
                 share = (j - a) / (m - a)
-                fix = _from_corners(ref.region, (1 - share) * ref.region + share * slid)
-                hs[j] = fix @ hs[j]
-                hs[j] /= hs[j][2, 2]
+                h = _from_corners(ref.region, (1 - share) * ref.region + share * slid) @ hs[j]
+                hs[j] = h / h[2, 2]
                 moved.append(j)
         return moved
 

@@ -138,12 +138,13 @@ class TrackerConfig:
     backfill_frames: int = 30
     """Frames a newly found reference is tracked back through, where it was missed (frames)."""
     settle_back: bool = True
-    """Where a registration finds a reference off where its tracked points put it, the
-    frames tracked since the previous registration are moved towards it, by the share of
-    the way they lie between the two (:meth:`AnchorTracker._settle_back`)."""
+    """Where a registration after a fast turn finds a reference off where its tracked
+    points put it, it is followed back, and the frames tracked since the previous
+    registration are put between the two estimates, the nearer registration weighing
+    more (:meth:`AnchorTracker._settle_back`)."""
     settle_min_motion: float = 0.03
-    """... only where the view moved this much in a frame since the previous registration
-    (share of the width per frame): a smear that the points slide in.  In slower views a
+    """Settled back only where the view moved this much in a frame since the previous
+    registration (share of the width per frame): a smear that points slide in.  In slower views a
     disagreement comes rather from someone in front, whom points followed back cling to
     (seed-7 crowd: p95 0.48 -> 0.67 % of the width when settled back there too) (share)."""
     settle_min_px: float = 1.0
