@@ -692,3 +692,23 @@ def test_frames_are_not_settled_back_where_tracking_agreed_or_nothing_anchors_th
     before = hs.copy()
     assert tracker._settle_back(prepared, state, 5, history, hs, st) == []
     assert np.array_equal(hs, before)
+
+
+def test_frames_before_where_following_back_failed_are_slid_by_their_share(monkeypatch):
+    """Following back from frame 5 holds into frames 4 and 3 and then fails: frames 4 and 3
+    are blended as before, and frames 1 and 2 are slid on the reference by 1/3 and 2/3 of
+    the correction frame 3 got (there 6 * 9/13 px of its 6), within 0.3 px."""
+    tracker, prepared, state, history, hs, st, poses = _settle_scene(0)
+    track, calls = tracker._track, []
+
+    def failing_third(*a):
+        calls.append(a)
+        return 0 if len(calls) == 3 else track(*a)
+
+    monkeypatch.setattr(tracker, "_track", failing_third)
+    assert tracker._settle_back(prepared, state, 5, history, hs, st) == [4, 3, 1, 2]
+    q = np.array([[256.0, 256.0]])
+    fixed_at_3 = 6.0 * 9 / 13
+    for j in (1, 2):
+        err = np.linalg.norm(apply(hs[j], apply(poses[j], q)) - q)
+        assert abs(err - (2.0 * j - j / 3 * fixed_at_3)) < 0.3

@@ -468,8 +468,7 @@ class AnchorTracker:
             if j == k - 1 and self._disagreement(ref, hs[j], back.h) < cfg.settle_min_px:
                 break
             share = (j - a) ** 2 / ((j - a) ** 2 + (k - j) ** 2)
-            here = ((1 - share) * apply(np.linalg.inv(hs[j]), ref.region)
-                    + share * apply(np.linalg.inv(back.h), ref.region))
+            here = (1 - share) * self._region_seen(ref, hs[j]) + share * self._region_seen(ref, back.h)
             before, hs[j] = hs[j].copy(), _from_corners(here, ref.region)
             moved.append(j)
         if moved and moved[-1] > a + 1:  # followed back part of the way: slide the rest alike
@@ -485,8 +484,13 @@ class AnchorTracker:
     def _disagreement(self, ref: PreparedReference, h: Array, other: Array) -> float:
         """How far apart two homographies put the reference's corners in the frame
         (undistorted px at 1280)."""
-        return float(np.abs(apply(np.linalg.inv(h), ref.region)
-                            - apply(np.linalg.inv(other), ref.region)).max()) / self._px
+        return float(np.abs(self._region_seen(ref, h) - self._region_seen(ref, other)).max()) / self._px
+
+    @staticmethod
+    def _region_seen(ref: PreparedReference, h: Array) -> Array:
+        """Where ``h`` (``ref_from_undistorted``) puts the corners of the reference's region
+        in the frame (undistorted px)."""
+        return apply(np.linalg.inv(h), ref.region)
 
     def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
                   ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int]]:
