@@ -2,12 +2,13 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
 from gazemap.errors import FormatError
 from gazemap.mapping.aoi import AOI, load_aois, whole_image_aoi
-from gazemap.mapping.engine import _located_positions
+from gazemap.mapping.engine import _located_positions, _near
 from gazemap.tracking.homography import apply, estimate, plausible
 
 
@@ -142,19 +143,61 @@ def test_gaze_follows_the_cubic_through_four_frames():
     np.testing.assert_allclose(out[0, 0], 100 + 0.7 * shift(times[2]) + 0.3 * shift(times[3]))
 
 
-def test_positions_far_outside_the_reference_are_blended_linearly():
-    # frames 0-3 move the view by 10 px each; frame 3's homography puts the gaze point 400
-    # px further on than the straight line: the cubic would place the sample halfway
-    # between frames 1 and 2 at 115 - 400 / 16 = 90, outside the 110-120 those frames
-    # span.  With a 100 x 100 reference frame 3's x of 530 lies beyond 400 (the picture
-    # grown by three widths): the sample is blended linearly (115).  A 150 px wide one
-    # reaches to 600, so the cubic stands.
+def test_where_a_frame_sees_the_corners_across_its_horizon_the_positions_decide():
+    # frames 0-2 move the view by 10 px each; frame 3 sees the 100 x 100 picture's right
+    # edge behind the camera (frame_from_ref's last row (-0.015, 0, 1)), so no outline
+    # through the corners can be made: the sample halfway between frames 1 and 2 is
+    # placed on the cubic through the gaze point's positions, frame 3's being x = 40,
+    # (-100 + 9 * 110 + 9 * 120 - 40) / 16
     times = 0.1 * np.arange(4)
     und = np.array([[100.0, 50.0]])
     i0, i1, w = np.array([1]), np.array([2]), np.array([0.5])
     hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
-    hs[3, 0, 2] += 400.0  # frame 3 places the point at x = 530
+    hs[3] = np.linalg.inv(np.array([[1, 0, 0], [0, 1, 0], [-0.015, 0, 1.0]]))
+    np.testing.assert_allclose(apply(hs[3], und)[0, 0], 40.0)
     out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
-    np.testing.assert_allclose(out[0], [115.0, 50.0])
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (150, 100))
-    np.testing.assert_allclose(out[0], [90.0, 50.0])
+    np.testing.assert_allclose(out[0, 0], 1930 / 16)
+
+
+def test_positions_far_outside_the_reference_are_not_near_it():
+    # a position at x = 530 lies beyond a 100 px wide reference grown by three widths
+    # (-300 .. 400), within a 150 px wide one (-450 .. 600)
+    nodes = np.array([[[100.0, 50.0], [110.0, 50.0], [120.0, 50.0], [530.0, 50.0]]])
+    assert not _near(nodes, (100, 100), 3.0)[0]
+    assert _near(nodes, (150, 100), 3.0)[0]
+
+
+def test_gaze_is_mapped_through_the_corners_where_its_own_time_puts_them():
+    # a 100 x 100 picture grows and sweeps across the frame at 150 px per frame: each of
+    # its corners moves on a cubic in time, so the four frames around a sample give
+    # exactly where its corners are at the sample's time, and the sample is mapped
+    # through the homography from those corners.  In frame 0 the sample's gaze point
+    # lies two widths off the picture; there a perspective error of frame 0's
+    # homography (7 px at the picture's corners) is ~80 px: through the cubic of the
+    # gaze point's positions the sample lands 4 px off, through the corners 0.02 px
+    times = np.array([0.0, 0.034, 0.066, 0.101, 0.133])
+    ref = np.array([[-0.5, -0.5], [99.5, -0.5], [99.5, 99.5], [-0.5, 99.5]])
+
+    def seen(t):  # the corners in the frame at time t
+        grow = 1 + 2 * t + 8 * t**3
+        return 300 + grow * (ref - 50) * [1.0, 1 + t] + [4500 * t - 6000 * t**2, 40 * t]
+
+    def ref_from_frame(t):
+        return cv2.getPerspectiveTransform(seen(t).astype(np.float32), ref.astype(np.float32))
+
+    hs = np.stack([ref_from_frame(t) for t in times]).astype(float)
+    i0, i1, w = np.array([1, 2]), np.array([2, 3]), np.array([0.5, 0.7])
+    t = (1 - w) * times[i0] + w * times[i1]
+    und = np.array([seen(t[0]).mean(axis=0), [600.0, 420.0]])  # the picture's centre; off it
+    truth = np.array([apply(ref_from_frame(s), p[None])[0] for s, p in zip(t, und, strict=True)])
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(2, bool), times, (100, 100))
+    np.testing.assert_allclose(out, truth, atol=1e-3)  # the truth's homographies are float32's
+    cx, cy = seen(times[0]).mean(axis=0)  # the picture's centre in frame 0
+    to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
+    tilt = np.array([[1, 0, 0], [0, 1, 0], [0.0025, 0, 1.0]])
+    hs[0] = hs[0] @ np.linalg.inv(to_centre) @ tilt @ to_centre
+    assert np.abs(apply(hs[0], seen(0.0)) - ref).max() > 5.0
+    out = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times, (100, 100))
+    assert np.hypot(*(out[0] - truth[0])) < 0.1
+    positions = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times)
+    assert np.hypot(*(positions[0] - truth[0])) > 3.0

@@ -70,9 +70,11 @@ class MapConfig:
     fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
     0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
     cubic_reach: float = 3.0
-    """A gaze sample is placed on the cubic through its four frames only where all four
-    put it within this many times the reference's size of the reference; elsewhere on the
-    straight line between its two frames (see ``_near``) (reference sizes)."""
+    """Where the cubic through the reference's corners in four frames does not outline a
+    view (their corners straddle a frame's horizon, or the cubic's outline is not convex),
+    a gaze sample is placed on the cubic through its positions in the four frames only
+    where all four put it within this many times the reference's size of the reference;
+    elsewhere on the straight line between its two frames (see ``_near``) (reference sizes)."""
     workers: int = 0
     """Threads that compute chunks at once; 0: one per CPU core, at most 4 (count).  The
     results do not depend on it (nor on the cache key): each chunk is computed alike."""
@@ -455,11 +457,15 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
     outer neighbours are all located is placed on the cubic through the four positions
     at their times: the head accelerates within a frame interval (a walk's bob, ~4 Hz),
     which the straight line between two frames misses by a few tenths of a pixel; with
-    the reference's ``size``, only where all four lie within ``reach`` of it (:func:`_near`).
-    Elsewhere the two frames are blended linearly.  Where only the nearer one is located,
-    a sample at the edge of a located run, it is moved on along the run's two outermost
-    frames (with ``frame_times``; else the nearer frame is taken): on the fast scenes
-    (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 -> 0.458 / 0.547 / 0.466 / 0.923 %."""
+    the reference's ``size``, it is mapped through the homography of its own time, from
+    the reference's corners on the cubic through the four frames
+    (:func:`_through_moving_corners`), and on the cubic through positions only where
+    those corners do not outline a view and all four positions lie within ``reach`` of
+    the reference (:func:`_near`).  Elsewhere the two frames are blended linearly.
+    Where only the nearer one is located, a sample at the edge of a located run, it is
+    moved on along the run's two outermost frames (with ``frame_times``; else the nearer
+    frame is taken): on the fast scenes (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 ->
+    0.458 / 0.547 / 0.466 / 0.923 %."""
     n = len(und)
     out = np.full((n, 2), np.nan)
     last = len(h_frames) - 1
@@ -484,13 +490,73 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         fin = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
         idx, before, after = idx[fin], before[fin], after[fin]
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
-        if size is not None:
-            near = _near(nodes, size, reach)
-            idx, nodes = idx[near], nodes[near]
         times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
-        out[idx] = np.einsum("mk,mkd->md", _lagrange_weights(times, t[idx]), nodes)
+        weights = _lagrange_weights(times, t[idx])
+        near = _near(nodes, size, reach) if size is not None else np.ones(len(idx), bool)
+        out[idx[near]] = np.einsum("mk,mkd->md", weights[near], nodes[near])
+        if size is not None:
+            _through_moving_corners(out, idx, weights, h_frames, k0[idx] - 1, und, size)
     out[~in_section] = np.nan
     return out
+
+
+def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h_frames: Array,
+                            first: NDArray[np.intp], und: Array, size: tuple[int, int]) -> None:
+    """Place samples ``idx`` through the homography of their own time: the reference's
+    corners are put on the cubic through where the four frames ``first .. first + 3``
+    (``weights`` at the samples' times) see them, and the gaze point is mapped through
+    the homography from those corners.  The gaze point is mapped by the frames around it
+    only where it lies: in a fast turn (100-130 px per frame across a 110 px picture) the
+    outer frames see a gaze point on the picture 1-1.5 widths off it, where their
+    homographies err by tens of pixels though they are within 2 px on the picture, and
+    the cubic through those positions put samples up to a width off (seed-4 fast).
+    Samples whose corners straddle a frame's horizon keep the cubic through positions."""
+    w, h = size
+    ref_corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    seen = np.stack([_frame_corners(h_frames[first + j], ref_corners) for j in range(4)], axis=1)
+    corners = np.einsum("mk,mkcd->mcd", weights, seen)  # (M, 4, 2) at the samples' times
+    ok = _convex(corners)
+    placed = _apply_each(_ref_from_corners(corners[ok], ref_corners), und[idx[ok]])
+    fin = np.isfinite(placed).all(axis=1)
+    out[idx[ok][fin]] = placed[fin]
+
+
+def _frame_corners(ref_from_frame: Array, ref_corners: Array) -> Array:
+    """Where each homography (M, 3, 3) sees the reference's corners (4, 2) in the frame:
+    (M, 4, 2), NaN where the corners straddle the frame's horizon."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        hom = np.einsum("mij,kj->mki", np.linalg.inv(ref_from_frame),
+                        np.column_stack([ref_corners, np.ones(4)]))
+        pts = hom[..., :2] / hom[..., 2:3]
+    one_side = (np.sign(hom[..., 2]) == np.sign(hom[..., :1, 2])).all(axis=1)
+    pts[~one_side] = np.nan
+    return pts
+
+
+def _convex(corners: Array) -> NDArray[np.bool_]:
+    """Which outlines (M, 4, 2) are finite, convex and turn one way, as every view of a
+    plane in front of the camera (the cubic between four such views might not be)."""
+    edges = np.roll(corners, -1, axis=1) - corners
+    nxt = np.roll(edges, -1, axis=1)
+    with np.errstate(invalid="ignore"):
+        cross = edges[..., 0] * nxt[..., 1] - edges[..., 1] * nxt[..., 0]
+        return np.asarray((cross > 0).all(axis=1) | (cross < 0).all(axis=1))
+
+
+def _ref_from_corners(frame_corners: Array, ref_corners: Array) -> Array:
+    """Homographies (M, 3, 3) taking each outline (M, 4, 2, convex) onto ``ref_corners``
+    (4, 2): the eight equations of the direct linear transform with h22 = 1, solved at
+    once for all M (``cv2.getPerspectiveTransform`` takes one outline per call)."""
+    m = len(frame_corners)
+    a, b = np.zeros((m, 8, 8)), np.zeros((m, 8))
+    ones = np.ones(m)
+    for i, (u, v) in enumerate(ref_corners):
+        xy = frame_corners[:, i]
+        a[:, 2 * i, :3] = a[:, 2 * i + 1, 3:6] = np.column_stack([xy, ones])
+        a[:, 2 * i, 6:], a[:, 2 * i + 1, 6:] = -u * xy, -v * xy
+        b[:, 2 * i], b[:, 2 * i + 1] = u, v
+    h = np.linalg.solve(a, b[..., None])[..., 0] if m else np.zeros((0, 8))
+    return np.concatenate([h, ones[:, None]], axis=1).reshape(m, 3, 3)
 
 
 def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArray[np.intp],
