@@ -9,6 +9,7 @@ import pytest
 from gazemap.errors import FormatError
 from gazemap.mapping.aoi import AOI, load_aois, whole_image_aoi
 from gazemap.mapping.engine import _located_positions, _near
+from gazemap.references import Reference
 from gazemap.tracking.homography import apply, estimate, plausible
 
 
@@ -201,3 +202,42 @@ def test_gaze_is_mapped_through_the_corners_where_its_own_time_puts_them():
     assert np.hypot(*(out[0] - truth[0])) < 0.1
     positions = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times)
     assert np.hypot(*(positions[0] - truth[0])) > 3.0
+
+
+def test_a_reference_region_is_the_box_around_its_mask():
+    image = np.zeros((60, 100, 3), np.uint8)
+    np.testing.assert_allclose(Reference("a", image).region,
+                               [[-0.5, -0.5], [99.5, -0.5], [99.5, 59.5], [-0.5, 59.5]])
+    mask = np.zeros((60, 100), np.uint8)
+    mask[10:20, 30:50] = 255
+    np.testing.assert_allclose(Reference("a", image, mask).region,
+                               [[29.5, 9.5], [49.5, 9.5], [49.5, 19.5], [29.5, 19.5]])
+
+
+def test_gaze_is_mapped_through_the_corners_of_the_region_the_homographies_are_measured_on():
+    # as above, frame 0 tilted about the picture's centre: 0.9 px off on its middle
+    # 20 x 20 px (a keyframe plane's region) but 33 px at the picture's corners; a
+    # sample at the centre is placed through the region's corners within 0.01 px, through
+    # the picture's within 0.03 px no more
+    times = np.array([0.0, 0.034, 0.066, 0.101, 0.133])
+    ref = np.array([[-0.5, -0.5], [99.5, -0.5], [99.5, 99.5], [-0.5, 99.5]])
+    region = np.array([[39.5, 39.5], [59.5, 39.5], [59.5, 59.5], [39.5, 59.5]])
+
+    def seen(t):
+        grow = 1 + 2 * t + 8 * t**3
+        return 300 + grow * (ref - 50) * [1.0, 1 + t] + [4500 * t - 6000 * t**2, 40 * t]
+
+    def ref_from_frame(t):
+        return cv2.getPerspectiveTransform(seen(t).astype(np.float32), ref.astype(np.float32)).astype(float)
+
+    hs = np.stack([ref_from_frame(t) for t in times])
+    cx, cy = seen(0.0).mean(axis=0)
+    to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
+    hs[0] = hs[0] @ np.linalg.inv(to_centre) @ np.array([[1, 0, 0], [0, 1, 0], [0.008, 0, 1.0]]) @ to_centre
+    t = 0.5 * (times[1] + times[2])
+    und = apply(np.linalg.inv(ref_from_frame(t)), np.array([[49.5, 49.5]]))
+    truth = apply(ref_from_frame(t), und)[0]
+    args = (hs, 0, np.array([1]), np.array([2]), np.array([0.5]), und, np.ones(1, bool), times,
+            (100, 100), 3.0)
+    assert np.hypot(*(_located_positions(*args, region)[0] - truth)) < 0.01
+    assert np.hypot(*(_located_positions(*args)[0] - truth)) > 0.03

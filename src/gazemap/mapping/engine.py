@@ -449,7 +449,7 @@ def _apply_each(hs: Array, pts: Array) -> Array:
 def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
                        w: Array, und: Array, in_section: NDArray[np.bool_],
                        frame_times: Array | None = None, size: tuple[int, int] | None = None,
-                       reach: float = MapConfig.cubic_reach) -> Array:
+                       reach: float = MapConfig.cubic_reach, region: Array | None = None) -> Array:
     """Reference positions (N, 2) of samples, blended from the frames around them; NaN
     where the reference is not located at the sample's time.
 
@@ -495,13 +495,14 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         near = _near(nodes, size, reach) if size is not None else np.ones(len(idx), bool)
         out[idx[near]] = np.einsum("mk,mkd->md", weights[near], nodes[near])
         if size is not None:
-            _through_moving_corners(out, idx, weights, h_frames, k0[idx] - 1, und, size)
+            corners = _whole(size) if region is None else region
+            _through_moving_corners(out, idx, weights, h_frames, k0[idx] - 1, und, corners)
     out[~in_section] = np.nan
     return out
 
 
 def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h_frames: Array,
-                            first: NDArray[np.intp], und: Array, size: tuple[int, int]) -> None:
+                            first: NDArray[np.intp], und: Array, ref_corners: Array) -> None:
     """Place samples ``idx`` through the homography of their own time: the reference's
     corners are put on the cubic through where the four frames ``first .. first + 3``
     (``weights`` at the samples' times) see them, and the gaze point is mapped through
@@ -510,15 +511,20 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
     outer frames see a gaze point on the picture 1-1.5 widths off it, where their
     homographies err by tens of pixels though they are within 2 px on the picture, and
     the cubic through those positions put samples up to a width off (seed-4 fast).
-    Samples whose corners straddle a frame's horizon keep the cubic through positions."""
-    w, h = size
-    ref_corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    ``ref_corners`` (4, 2) are those of the part the homographies are measured on (a
+    keyframe plane's region).  Samples whose corners straddle a frame's horizon keep
+    the cubic through positions."""
     seen = np.stack([_frame_corners(h_frames[first + j], ref_corners) for j in range(4)], axis=1)
     corners = np.einsum("mk,mkcd->mcd", weights, seen)  # (M, 4, 2) at the samples' times
     ok = _convex(corners)
     placed = _apply_each(_ref_from_corners(corners[ok], ref_corners), und[idx[ok]])
     fin = np.isfinite(placed).all(axis=1)
     out[idx[ok][fin]] = placed[fin]
+
+
+def _whole(size: tuple[int, int]) -> Array:
+    w, h = size
+    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
 
 
 def _frame_corners(ref_from_frame: Array, ref_corners: Array) -> Array:
@@ -618,7 +624,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     per_ref, pos, on = {}, {}, {}
     for r in references:
         xy = _located_positions(hs[r.name], f0, i0, i1, w, und, in_section, rec.frame_times, r.size,
-                                config.cubic_reach)
+                                config.cubic_reach, r.region)
         pos[r.name] = xy
         on[r.name] = inside(xy, r.size) & in_mask(r.mask, xy)
         per_ref[r.name] = pd.DataFrame({"timestamp": t, "frame": near,

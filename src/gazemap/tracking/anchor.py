@@ -78,7 +78,7 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
         mask = cv2.resize(ref.mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
     orb_pts, orb_desc = detect_orb(small, config.orb_reference_features, mask)
     orb = OrbIndex((orb_pts + 0.5) / scale - 0.5, orb_desc)
-    region = _region_corners(ref)
+    region = ref.region
     (x0, y0), (x1, _), (_, y1) = region[0], region[1], region[2]
     t = np.linspace(0, 1, 9)[:-1]
     top = np.column_stack([x0 + t * (x1 - x0), np.full(8, y0)])
@@ -90,17 +90,6 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
         pyramid.append(cv2.pyrDown(pyramid[-1]))
     return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]),
                              pyramid, region)
-
-
-def _region_corners(ref: Reference) -> Array:
-    """Corners of the box around the reference's mask (the whole image without one): a
-    keyframe's region of interest is what must be in view, not the whole keyframe."""
-    w, h = ref.size
-    x0, y0, x1, y1 = -0.5, -0.5, w - 0.5, h - 0.5
-    if ref.mask is not None and ref.mask.any():
-        ys, xs = np.nonzero(ref.mask)
-        x0, y0, x1, y1 = xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
 
 
 def _extrapolate(later: list[Array]) -> Array | None:
