@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from .errors import ConfigError, FormatError, MissingFileError
 from .recording import Recording
+from .tracking.homography import image_corners
 from .video import VideoReader
 
 __all__ = ["Reference", "load_reference", "keyframe_reference"]
@@ -30,15 +31,14 @@ class Reference:
         return int(self.image.shape[1]), int(self.image.shape[0])
 
     @property
-    def region(self) -> NDArray[np.float64]:
+    def region(self) -> NDArray[np.floating]:
         """Corners (4, 2; TL TR BR BL, reference px) of the box around the mask (the whole
         image without one): a keyframe's region of interest is what must be in view and
         what its homographies are measured on, not the whole keyframe."""
-        w, h = self.size
-        x0, y0, x1, y1 = -0.5, -0.5, w - 0.5, h - 0.5
-        if self.mask is not None and self.mask.any():
-            ys, xs = np.nonzero(self.mask)
-            x0, y0, x1, y1 = xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5
+        if self.mask is None or not self.mask.any():
+            return image_corners(self.size)
+        ys, xs = np.nonzero(self.mask)
+        x0, y0, x1, y1 = xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
 
     @property

@@ -40,7 +40,7 @@ from ..tracking.anchor import (
     prepare_reference,
 )
 from ..tracking.config import TrackerConfig
-from ..tracking.homography import apply
+from ..tracking.homography import apply, image_corners
 from ..video import VideoReader, bracket, nearest
 from .aoi import AOI, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
@@ -495,7 +495,7 @@ def _located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArr
         near = _near(nodes, size, reach) if size is not None else np.ones(len(idx), bool)
         out[idx[near]] = np.einsum("mk,mkd->md", weights[near], nodes[near])
         if size is not None:
-            corners = _whole(size) if region is None else region
+            corners = image_corners(size) if region is None else region
             _through_moving_corners(out, idx, weights, h_frames, k0[idx] - 1, und, corners)
     out[~in_section] = np.nan
     return out
@@ -512,19 +512,18 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
     homographies err by tens of pixels though they are within 2 px on the picture, and
     the cubic through those positions put samples up to a width off (seed-4 fast).
     ``ref_corners`` (4, 2) are those of the part the homographies are measured on (a
-    keyframe plane's region).  Samples whose corners straddle a frame's horizon keep
-    the cubic through positions."""
-    seen = np.stack([_frame_corners(h_frames[first + j], ref_corners) for j in range(4)], axis=1)
+    keyframe plane's region).  Samples whose corners straddle a frame's horizon, or
+    whose cubic outline is not convex, keep the cubic through positions."""
+    frames = first[:, None] + np.arange(4)  # (M, 4), all located
+    at = np.unique(frames)
+    seen_at = np.full((len(h_frames), 4, 2), np.nan)
+    seen_at[at] = _frame_corners(h_frames[at], ref_corners)  # each frame's once
+    seen = seen_at[frames]  # (M, 4 frames, 4 corners, 2)
     corners = np.einsum("mk,mkcd->mcd", weights, seen)  # (M, 4, 2) at the samples' times
     ok = _convex(corners)
     placed = _apply_each(_ref_from_corners(corners[ok], ref_corners), und[idx[ok]])
     fin = np.isfinite(placed).all(axis=1)
     out[idx[ok][fin]] = placed[fin]
-
-
-def _whole(size: tuple[int, int]) -> Array:
-    w, h = size
-    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
 
 
 def _frame_corners(ref_from_frame: Array, ref_corners: Array) -> Array:

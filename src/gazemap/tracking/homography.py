@@ -62,6 +62,13 @@ def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
     return Estimate(h / h[2, 2], k, n), inl
 
 
+def image_corners(size: tuple[int, int]) -> Array:
+    """The outline (4, 2; TL TR BR BL) of a ``size`` = (W, H) image: its pixels' outer
+    edges, pixel centres at integer coordinates."""
+    w, h = size
+    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+
+
 def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: float,
               min_scale: float, max_anisotropy: float, corners: Array | None = None) -> str:
     """Why the reference's projected outline cannot be a view of a plane ('' if it can):
@@ -69,9 +76,7 @@ def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: flo
 
     ``corners`` (4, 2; TL TR BR BL, reference px) replace the image's corners where only
     part of the reference is meant (a keyframe's region of interest)."""
-    w, h = ref_size
-    box = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]) \
-        if corners is None else np.asarray(corners, np.float64).reshape(4, 2)
+    box = image_corners(ref_size) if corners is None else np.asarray(corners, np.float64).reshape(4, 2)
     hom = np.column_stack([box, np.ones(4)]) @ frame_from_ref.T
     if np.any(hom[:, 2] <= 0) != np.all(hom[:, 2] <= 0):
         return "reference straddles the horizon"

@@ -22,6 +22,7 @@ from ..errors import CancelledError
 from ..mapping.aoi import AOI
 from ..mapping.engine import MappingResult
 from ..recording import Recording
+from ..tracking.homography import image_corners
 from ..video import VideoReader, VideoWriter
 
 __all__ = ["STATUS_COLOURS", "write_scene_video", "write_reference_video", "outline_ref",
@@ -148,8 +149,7 @@ def _draw_scene(img: Image, index: int, t: float, result: MappingResult, homs: d
         h_frame = _at(homs[ref.name], index)
         if h_frame is None or ref.name in result.planes:  # a keyframe's outline: no one plane
             continue
-        w, h = ref.size
-        box = outline_ref(np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]))
+        box = outline_ref(image_corners(ref.size))
         _polyline(img, project_to_raw(box, h_frame, camera, p), REFERENCE_COLOUR, thick)
     for a, a_homs in aoi_homs:
         h_frame = _at(a_homs, index)
