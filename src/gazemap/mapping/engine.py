@@ -513,7 +513,8 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
     the cubic through those positions put samples up to a width off (seed-4 fast).
     ``ref_corners`` (4, 2) are those of the part the homographies are measured on (a
     keyframe plane's region).  Samples whose corners straddle a frame's horizon, or
-    whose cubic outline is not convex, keep the cubic through positions."""
+    whose cubic outline is not convex, keep where :func:`_located_positions` put them
+    (the cubic through positions, or the straight line where those lie far off)."""
     frames = first[:, None] + np.arange(4)  # (M, 4), all located
     at = np.unique(frames)
     seen_at = np.full((len(h_frames), 4, 2), np.nan)
