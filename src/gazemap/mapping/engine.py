@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from .._imaging import in_mask, inside
@@ -259,8 +260,12 @@ class _Job:
 
     def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
         """Compute ``runs`` in a pool of threads (OpenCV and the decoder release Python's
-        lock); the first error stops the others at their next frame and is raised."""
-        with ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
+        lock); the first error stops the others at their next frame and is raised.  BLAS
+        runs one thread meanwhile: the threads are the parallelism, and BLAS's own threads
+        waiting for work took the cores from them (the whole-frame ORB match is a matrix
+        product, :func:`~gazemap.tracking.features.two_nearest`)."""
+        with threadpool_limits(1, user_api="blas"), \
+                ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
             futures = [pool.submit(self._compute_run, run, chunks) for run in runs]
             try:
                 for future in as_completed(futures):

@@ -1,4 +1,5 @@
-"""Keypoints and matching: RootSIFT with a FLANN k-d tree and Lowe's ratio test."""
+"""Keypoints and matching: RootSIFT with a FLANN k-d tree and Lowe's ratio test; ORB
+with exact Hamming matching for whole-frame searches."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Features", "detect", "match", "ReferenceIndex"]
+__all__ = ["Features", "detect", "match", "ReferenceIndex", "OrbIndex", "detect_orb", "two_nearest"]
 
 
 @dataclass(frozen=True)
@@ -98,21 +99,47 @@ def detect_orb(gray: NDArray[np.uint8], n_features: int,
 
 
 class OrbIndex:
-    """A reference's ORB features for whole-frame searches (brute-force Hamming)."""
+    """A reference's ORB features for whole-frame searches: exact brute-force Hamming
+    matching, computed as one matrix product (:func:`two_nearest`)."""
 
     def __init__(self, points: NDArray[np.float64], descriptors: NDArray[np.uint8]):
         self.points, self.descriptors = points, descriptors
-        self._bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+        self._signs_t = np.ascontiguousarray(_signs(descriptors).T)
 
     def match(self, desc: NDArray[np.uint8], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Indices (query, reference) of ratio-test matches, one per reference point (its
+        first query)."""
         empty = np.zeros(0, np.intp)
         if len(desc) < 2 or len(self.descriptors) < 2:
             return empty, empty
-        knn = self._bf.knnMatch(desc, self.descriptors, k=2)
-        pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn
-                 if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-        if not pairs:
-            return empty, empty
-        arr = np.array(pairs, np.intp)
-        _, first = np.unique(arr[:, 1], return_index=True)
-        return arr[first, 0], arr[first, 1]
+        best, first, second = two_nearest(_signs(desc), self._signs_t)
+        query = np.nonzero(first < ratio * second)[0]
+        train, at = np.unique(best[query], return_index=True)
+        return query[at], train
+
+
+def _signs(desc: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """Binary descriptors (N, B bytes) as (N, 8 B) vectors of +1 (bit set) and -1."""
+    return np.unpackbits(desc, axis=1).astype(np.float32) * 2 - 1
+
+
+def two_nearest(query: NDArray[np.float32], train_t: NDArray[np.float32],
+                rows: int = 1024) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+    """The nearest train descriptor of each query by Hamming distance and the distances
+    to the nearest and the second nearest, the descriptors given as +-1 vectors
+    (:func:`_signs`; ``train_t`` transposed, (bits, M)).  Their product is bits - 2 x
+    Hamming distance, exact in float32, so this gives what OpenCV's brute-force matcher
+    gives, 2-3x faster (BLAS)."""
+    bits = train_t.shape[0]
+    best = np.empty(len(query), np.intp)
+    top = np.empty((len(query), 2), np.float64)
+    for r0 in range(0, len(query), rows):
+        agree = query[r0:r0 + rows] @ train_t
+        j = np.argmax(agree, axis=1)
+        at = np.arange(len(j))
+        top[r0:r0 + len(j), 0] = agree[at, j]
+        agree[at, j] = -np.inf
+        top[r0:r0 + len(j), 1] = agree.max(axis=1)
+        best[r0:r0 + len(j)] = j
+    dist = (bits - top) / 2
+    return best, dist[:, 0], dist[:, 1]
