@@ -3,11 +3,7 @@
 import cv2
 import numpy as np
 
-from gazemap.tracking.features import OrbIndex, detect_orb, two_nearest
-
-
-def _signs(desc: np.ndarray) -> np.ndarray:
-    return np.unpackbits(desc, axis=1).astype(np.float32) * 2 - 1
+from gazemap.tracking.features import OrbIndex, bit_signs, detect_orb, two_nearest
 
 
 def test_two_nearest_gives_the_hamming_distances_of_flipped_bits():
@@ -22,7 +18,7 @@ def test_two_nearest_gives_the_hamming_distances_of_flipped_bits():
         query[row] = np.packbits(bits)
     full = np.unpackbits(query[:, None, :] ^ train[None, :, :], axis=2).sum(axis=2)
     second = np.sort(full, axis=1)[:, 1]
-    best, d0, d1 = two_nearest(_signs(query), np.ascontiguousarray(_signs(train).T), rows=16)
+    best, d0, d1 = two_nearest(bit_signs(query), np.ascontiguousarray(bit_signs(train).T), rows=16)
     # random descriptors are ~128 bits apart: a copy with < 40 flipped bits is the nearest
     np.testing.assert_array_equal(best, picks)
     np.testing.assert_array_equal(d0, flips)
@@ -43,7 +39,7 @@ def test_the_orb_match_gives_what_opencvs_brute_force_matcher_gives():
     ref_pts, ref_desc = detect_orb(ref, 1500)
     _, desc = detect_orb(view, 2000)
     index = OrbIndex(ref_pts, ref_desc)
-    q, t = index.match(desc, 0.8)
+    q, t = index.match(bit_signs(desc), 0.8)
     knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(desc, ref_desc, k=2)
     pairs = np.array([(m[0].queryIdx, m[0].trainIdx) for m in knn if m[0].distance < 0.8 * m[1].distance])
     _, first = np.unique(pairs[:, 1], return_index=True)

@@ -630,7 +630,7 @@ def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monk
     tracker.gate.update(gray)
     tracker.gate.total = moved * 1280
     search = _Searches(tracker, gray, None)
-    monkeypatch.setattr(search, "orb", lambda: (np.zeros((0, 2)), np.zeros((0, 32), np.uint8)))
+    monkeypatch.setattr(search, "orb", lambda: (np.zeros((0, 2)), np.zeros((0, 256), np.float32)))
     was = np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ np.array([[1, 0, 6.0], [0, 1, -4.0], [0, 0, 1]])
     state = _State(lost_h=was, motion_at_loss=0.0)
     est = tracker._search(prepared, state, gray, search)

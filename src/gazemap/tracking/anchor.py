@@ -46,7 +46,7 @@ from ..camera import CameraModel
 from ..references import Reference
 from .blocks import agreeing, block_shifts
 from .config import TrackerConfig
-from .features import Features, OrbIndex, ReferenceIndex, detect, detect_orb
+from .features import Features, OrbIndex, ReferenceIndex, bit_signs, detect, detect_orb
 from .homography import Estimate, apply, estimate, plausible
 
 __all__ = ["LOST", "REGISTERED", "TRACKED", "ChunkResult", "AnchorTracker", "prepare_reference"]
@@ -290,16 +290,18 @@ class _Searches:
 
     def __init__(self, tracker: AnchorTracker, gray: NDArray[np.uint8], gaze: Array | None):
         self._t, self._gray, self._gaze = tracker, gray, gaze
-        self._orb: tuple[Array, NDArray[np.uint8]] | None = None
+        self._orb: tuple[Array, NDArray[np.float32]] | None = None
         self._window: Features | None = None
 
     @property
     def gaze(self) -> Array | None:
         return self._gaze
 
-    def orb(self) -> tuple[Array, NDArray[np.uint8]]:
+    def orb(self) -> tuple[Array, NDArray[np.float32]]:
+        """The frame's ORB keypoints and their descriptors as :func:`bit_signs`."""
         if self._orb is None:
-            self._orb = detect_orb(self._gray, self._t.cfg.orb_features)
+            pts, desc = detect_orb(self._gray, self._t.cfg.orb_features)
+            self._orb = pts, bit_signs(desc)
         return self._orb
 
     def window(self) -> Features | None:
@@ -658,8 +660,8 @@ class AnchorTracker:
 
     def _search(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
                 search: _Searches) -> Estimate:
-        pts, desc = search.orb()
-        q, t = ref.orb.match(desc, self.cfg.orb_ratio)
+        pts, signs = search.orb()
+        q, t = ref.orb.match(signs, self.cfg.orb_ratio)
         est = self._accept(ref, s, gray, pts[q], ref.orb.points[t])
         if est:
             return est

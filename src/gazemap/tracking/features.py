@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Features", "detect", "match", "ReferenceIndex", "OrbIndex", "detect_orb", "two_nearest"]
+__all__ = ["Features", "detect", "match", "ReferenceIndex", "OrbIndex", "bit_signs", "detect_orb",
+           "two_nearest"]
 
 
 @dataclass(frozen=True)
@@ -104,21 +105,22 @@ class OrbIndex:
 
     def __init__(self, points: NDArray[np.float64], descriptors: NDArray[np.uint8]):
         self.points, self.descriptors = points, descriptors
-        self._signs_t = np.ascontiguousarray(_signs(descriptors).T)
+        self._signs_t = np.ascontiguousarray(bit_signs(descriptors).T)
 
-    def match(self, desc: NDArray[np.uint8], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Indices (query, reference) of ratio-test matches, one per reference point (its
-        first query)."""
+    def match(self, signs: NDArray[np.float32], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Indices (query, reference) of ratio-test matches of a frame's descriptors, given
+        as :func:`bit_signs` (computed once per frame for all references), one per
+        reference point (its first query)."""
         empty = np.zeros(0, np.intp)
-        if len(desc) < 2 or len(self.descriptors) < 2:
+        if len(signs) < 2 or len(self.descriptors) < 2:
             return empty, empty
-        best, first, second = two_nearest(_signs(desc), self._signs_t)
+        best, first, second = two_nearest(signs, self._signs_t)
         query = np.nonzero(first < ratio * second)[0]
         train, at = np.unique(best[query], return_index=True)
         return query[at], train
 
 
-def _signs(desc: NDArray[np.uint8]) -> NDArray[np.float32]:
+def bit_signs(desc: NDArray[np.uint8]) -> NDArray[np.float32]:
     """Binary descriptors (N, B bytes) as (N, 8 B) vectors of +1 (bit set) and -1."""
     return np.unpackbits(desc, axis=1).astype(np.float32) * 2 - 1
 
@@ -127,7 +129,7 @@ def two_nearest(query: NDArray[np.float32], train_t: NDArray[np.float32],
                 rows: int = 1024) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
     """The nearest train descriptor of each query by Hamming distance and the distances
     to the nearest and the second nearest, the descriptors given as +-1 vectors
-    (:func:`_signs`; ``train_t`` transposed, (bits, M)).  Their product is bits - 2 x
+    (:func:`bit_signs`; ``train_t`` transposed, (bits, M)).  Their product is bits - 2 x
     Hamming distance, exact in float32, so this gives what OpenCV's brute-force matcher
     gives, 2-3x faster (BLAS)."""
     bits = train_t.shape[0]
