@@ -168,36 +168,49 @@ def test_positions_far_outside_the_reference_are_not_near_it():
     assert _near(nodes, (150, 100), 3.0)[0]
 
 
+# a 100 x 100 picture that grows and sweeps across the frame at 150 px per frame: each of
+# its corners moves on a cubic in time
+SWEEP_TIMES = np.array([0.0, 0.034, 0.066, 0.101, 0.133])
+SWEEP_REF = np.array([[-0.5, -0.5], [99.5, -0.5], [99.5, 99.5], [-0.5, 99.5]])
+
+
+def _sweep_seen(t):
+    """The picture's corners in the frame at time ``t``."""
+    grow = 1 + 2 * t + 8 * t**3
+    return 300 + grow * (SWEEP_REF - 50) * [1.0, 1 + t] + [4500 * t - 6000 * t**2, 40 * t]
+
+
+def _sweep_ref_from_frame(t):
+    return cv2.getPerspectiveTransform(_sweep_seen(t).astype(np.float32),
+                                       SWEEP_REF.astype(np.float32)).astype(float)
+
+
+def _tilted_about_centre(ref_from_frame, tilt_x):
+    """``ref_from_frame`` with frame 0's view tilted by ``tilt_x`` about the picture's
+    centre in frame 0 (a perspective error that grows away from the centre)."""
+    cx, cy = _sweep_seen(0.0).mean(axis=0)
+    to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
+    tilt = np.array([[1, 0, 0], [0, 1, 0], [tilt_x, 0, 1.0]])
+    return ref_from_frame @ np.linalg.inv(to_centre) @ tilt @ to_centre
+
+
 def test_gaze_is_mapped_through_the_corners_where_its_own_time_puts_them():
-    # a 100 x 100 picture grows and sweeps across the frame at 150 px per frame: each of
-    # its corners moves on a cubic in time, so the four frames around a sample give
-    # exactly where its corners are at the sample's time, and the sample is mapped
-    # through the homography from those corners.  In frame 0 the sample's gaze point
-    # lies two widths off the picture; there a perspective error of frame 0's
-    # homography (7 px at the picture's corners) is ~80 px: through the cubic of the
-    # gaze point's positions the sample lands 4 px off, through the corners 0.02 px
-    times = np.array([0.0, 0.034, 0.066, 0.101, 0.133])
-    ref = np.array([[-0.5, -0.5], [99.5, -0.5], [99.5, 99.5], [-0.5, 99.5]])
-
-    def seen(t):  # the corners in the frame at time t
-        grow = 1 + 2 * t + 8 * t**3
-        return 300 + grow * (ref - 50) * [1.0, 1 + t] + [4500 * t - 6000 * t**2, 40 * t]
-
-    def ref_from_frame(t):
-        return cv2.getPerspectiveTransform(seen(t).astype(np.float32), ref.astype(np.float32))
-
-    hs = np.stack([ref_from_frame(t) for t in times]).astype(float)
+    # the four frames around a sample give exactly where the sweeping picture's corners
+    # are at the sample's time, and the sample is mapped through the homography from
+    # those corners.  In frame 0 the sample's gaze point lies two widths off the
+    # picture; there a perspective error of frame 0's homography (7 px at the picture's
+    # corners) is ~80 px: through the cubic of the gaze point's positions the sample
+    # lands 4 px off, through the corners 0.02 px
+    times = SWEEP_TIMES
+    hs = np.stack([_sweep_ref_from_frame(t) for t in times])
     i0, i1, w = np.array([1, 2]), np.array([2, 3]), np.array([0.5, 0.7])
     t = (1 - w) * times[i0] + w * times[i1]
-    und = np.array([seen(t[0]).mean(axis=0), [600.0, 420.0]])  # the picture's centre; off it
-    truth = np.array([apply(ref_from_frame(s), p[None])[0] for s, p in zip(t, und, strict=True)])
+    und = np.array([_sweep_seen(t[0]).mean(axis=0), [600.0, 420.0]])  # the picture's centre; off it
+    truth = np.array([apply(_sweep_ref_from_frame(s), p[None])[0] for s, p in zip(t, und, strict=True)])
     out = _located_positions(hs, 0, i0, i1, w, und, np.ones(2, bool), times, (100, 100))
     np.testing.assert_allclose(out, truth, atol=1e-3)  # the truth's homographies are float32's
-    cx, cy = seen(times[0]).mean(axis=0)  # the picture's centre in frame 0
-    to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
-    tilt = np.array([[1, 0, 0], [0, 1, 0], [0.0025, 0, 1.0]])
-    hs[0] = hs[0] @ np.linalg.inv(to_centre) @ tilt @ to_centre
-    assert np.abs(apply(hs[0], seen(0.0)) - ref).max() > 5.0
+    hs[0] = _tilted_about_centre(hs[0], 0.0025)
+    assert np.abs(apply(hs[0], _sweep_seen(0.0)) - SWEEP_REF).max() > 5.0
     out = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times, (100, 100))
     assert np.hypot(*(out[0] - truth[0])) < 0.1
     positions = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times)
@@ -215,28 +228,17 @@ def test_a_reference_region_is_the_box_around_its_mask():
 
 
 def test_gaze_is_mapped_through_the_corners_of_the_region_the_homographies_are_measured_on():
-    # as above, frame 0 tilted about the picture's centre: 0.9 px off on its middle
+    # the sweeping picture, frame 0 tilted about its centre: 0.9 px off on its middle
     # 20 x 20 px (a keyframe plane's region) but 33 px at the picture's corners; a
     # sample at the centre is placed through the region's corners within 0.01 px, through
     # the picture's within 0.03 px no more
-    times = np.array([0.0, 0.034, 0.066, 0.101, 0.133])
-    ref = np.array([[-0.5, -0.5], [99.5, -0.5], [99.5, 99.5], [-0.5, 99.5]])
+    times = SWEEP_TIMES
     region = np.array([[39.5, 39.5], [59.5, 39.5], [59.5, 59.5], [39.5, 59.5]])
-
-    def seen(t):
-        grow = 1 + 2 * t + 8 * t**3
-        return 300 + grow * (ref - 50) * [1.0, 1 + t] + [4500 * t - 6000 * t**2, 40 * t]
-
-    def ref_from_frame(t):
-        return cv2.getPerspectiveTransform(seen(t).astype(np.float32), ref.astype(np.float32)).astype(float)
-
-    hs = np.stack([ref_from_frame(t) for t in times])
-    cx, cy = seen(0.0).mean(axis=0)
-    to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1.0]])
-    hs[0] = hs[0] @ np.linalg.inv(to_centre) @ np.array([[1, 0, 0], [0, 1, 0], [0.008, 0, 1.0]]) @ to_centre
+    hs = np.stack([_sweep_ref_from_frame(t) for t in times])
+    hs[0] = _tilted_about_centre(hs[0], 0.008)
     t = 0.5 * (times[1] + times[2])
-    und = apply(np.linalg.inv(ref_from_frame(t)), np.array([[49.5, 49.5]]))
-    truth = apply(ref_from_frame(t), und)[0]
+    und = apply(np.linalg.inv(_sweep_ref_from_frame(t)), np.array([[49.5, 49.5]]))
+    truth = apply(_sweep_ref_from_frame(t), und)[0]
     args = (hs, 0, np.array([1]), np.array([2]), np.array([0.5]), und, np.ones(1, bool), times,
             (100, 100), 3.0)
     assert np.hypot(*(_located_positions(*args, region)[0] - truth)) < 0.01

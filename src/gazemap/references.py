@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from .errors import ConfigError, FormatError, MissingFileError
 from .recording import Recording
-from .tracking.homography import image_corners
+from .tracking.homography import box_corners, image_corners
 from .video import VideoReader
 
 __all__ = ["Reference", "load_reference", "keyframe_reference"]
@@ -38,8 +38,7 @@ class Reference:
         if self.mask is None or not self.mask.any():
             return image_corners(self.size)
         ys, xs = np.nonzero(self.mask)
-        x0, y0, x1, y1 = xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
+        return box_corners(xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5)
 
     @property
     def gray(self) -> NDArray[np.uint8]:

@@ -62,11 +62,16 @@ def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
     return Estimate(h / h[2, 2], k, n), inl
 
 
+def box_corners(x0: float, y0: float, x1: float, y1: float) -> Array:
+    """The corners (4, 2; TL TR BR BL) of the box from (x0, y0) to (x1, y1)."""
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
+
+
 def image_corners(size: tuple[int, int]) -> Array:
     """The outline (4, 2; TL TR BR BL) of a ``size`` = (W, H) image: its pixels' outer
     edges, pixel centres at integer coordinates."""
     w, h = size
-    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    return box_corners(-0.5, -0.5, w - 0.5, h - 0.5)
 
 
 def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: float,
