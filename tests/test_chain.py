@@ -219,13 +219,19 @@ def test_a_rejected_pair_is_corrected_through_nearby_frames(keyframe_setup, chai
     st = again.homographies[name]["status"].to_numpy()
     assert st[k] == "corrected" and st[k - 1] != "corrected"
     cols = [f"h{i}{j}" for i in range(3) for j in range(3)]
-    a = again.homographies[name][cols].to_numpy()[k].reshape(3, 3)
-    b = result.homographies[name][cols].to_numpy()[k].reshape(3, 3)
-    corners = rect_corners(tuple(result.run["central_rectangle"]))
-    pa = cv2.perspectiveTransform(corners[None].astype(np.float64), a)[0]
-    pb = cv2.perspectiveTransform(corners[None].astype(np.float64), b)[0]
-    # nearly what the direct pair gave (the wild pair is ~150 px off): composing two pair
-    # estimates, each RANSAC'd at 3 px, adds their errors, largest at the far corners
+    corners = rect_corners(tuple(result.run["central_rectangle"]))[None].astype(np.float64)
+
+    def pair(res):  # frame k -> frame k-1, the transform the chain took for frame k
+        key_from = res.homographies[name][cols].to_numpy().reshape(-1, 3, 3)
+        return cv2.perspectiveTransform(corners, np.linalg.inv(key_from[k - 1]) @ key_from[k])[0]
+
+    # the pair put together through a nearby frame is nearly what the direct pair gave
+    # (the wild pair is ~200 px off): composing two pair estimates, each RANSAC'd at 3 px,
+    # adds their errors, largest at the far corners.  (Compared on the pair itself: the
+    # next frames' direct pairs, checked for continuity against the corrected one, may be
+    # corrected too, and the keyframe's view of frame k composes all of them.)
+    pa, pb = pair(again), pair(result)
+    assert np.abs(cv2.perspectiveTransform(corners, wild)[0] - pb).max() > 100.0
     assert np.abs(pa.mean(axis=0) - pb.mean(axis=0)).max() < 5.0
     assert np.abs(pa - pb).max() < 15.0
 

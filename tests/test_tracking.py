@@ -487,6 +487,32 @@ def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture,
     assert peak > 0.99
 
 
+def test_a_whole_picture_pass_that_loses_the_picture_is_not_kept(monkeypatch):
+    """Each pass of the whole-picture alignment starts from the last; one that leaves the
+    picture where it no longer correlates by ``blur_min_correlation`` (here 40 frame px
+    off, as a soft picture may run) is dropped, and the alignment before it stands."""
+    config = TrackerConfig(whole_max_shifted=1.0)
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("picture", _soft()), config)
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
+    gray, frame_from_ref = _smeared_view(_soft())
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    true_h = np.linalg.inv(frame_from_ref)
+    off_h = true_h @ np.array([[1.0, 0.0, -40.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    poses = iter([true_h, off_h, off_h])
+
+    def aligned(ref, s, gray, levels=2, blur=None, **kw):
+        s.h = next(poses)
+        return True
+
+    monkeypatch.setattr(tracker, "_refine", aligned)
+    state = _State()
+    assert tracker._whole_aligned(prepared, state, gray, off_h, np.array([-18.0, 0.0]))
+    np.testing.assert_allclose(state.h, true_h)
+    assert next(poses, None) is None  # both passes were made
+
+
 @pytest.mark.parametrize("step, coast, outcome", [(-27.0, True, "realigned"), (-6.0, False, "carried"),
                                                  (-6.0, True, "blocks")])
 def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monkeypatch, step, coast,

@@ -724,17 +724,30 @@ class AnchorTracker:
         """Align the reference from ``h`` (smeared by ``blur``), again from each result
         (``whole_passes``), and keep it only where it is pinned down: the frame correlates
         with it by ``blur_min_correlation`` and, shifted by a tenth of its size, by no more
-        than ``whole_max_shifted`` of that."""
+        than ``whole_max_shifted`` of that.
+
+        A pass that turns an alignment that holds (the whole picture correlates by
+        ``blur_min_correlation``) into one that does not is dropped: ECC counts only the
+        part of the picture still inside the frame crop it was given, and on a soft
+        picture, which correlates almost as well a little off, a pass could run tens of
+        pixels away (74 reference px on the test's glow) while that part correlated at
+        0.996 and the whole picture at 0.66."""
+        least = self.cfg.blur_min_correlation
         s.h = h
         if not self._refine(ref, s, gray, levels=3, blur=blur):
             return False
-        for _ in range(self.cfg.whole_passes):  # each pass starts closer: more precise
-            before = s.saved()
-            if not self._refine(ref, s, gray, levels=3, blur=blur):
-                s.restore(before)
         assert s.h is not None
         peak, shifted = self._distinctness(ref, s.h, gray, blur)
-        return peak >= self.cfg.blur_min_correlation and shifted <= self.cfg.whole_max_shifted * peak
+        for _ in range(self.cfg.whole_passes):  # each pass starts closer: more precise
+            before = s.saved()
+            if self._refine(ref, s, gray, levels=3, blur=blur):
+                assert s.h is not None
+                after = self._distinctness(ref, s.h, gray, blur)
+                if after[0] >= least or peak < least:
+                    peak, shifted = after
+                    continue
+            s.restore(before)
+        return peak >= least and shifted <= self.cfg.whole_max_shifted * peak
 
     def _distinctness(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8],
                       blur: Array | None) -> tuple[float, float]:
