@@ -467,12 +467,10 @@ def _soft(w: int = 384, h: int = 300) -> np.ndarray:
     return (60 + 120 * np.exp(-((x - w / 2) ** 2 + (y - h / 2) ** 2) / (2 * 110.0**2))).astype(np.uint8)
 
 
-@pytest.mark.parametrize("picture, max_shifted, kept", [
-    (_blobs, 0.8, True), (_soft, 0.8, False), (_soft, 1.0, True)])
-def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture, max_shifted, kept):
-    """Started from the true pose, both pictures align to the smeared frame (correlation
-    ~0.999); the soft one correlates almost as well shifted by a tenth of its size (0.93 of
-    that), so it is not kept, unless ``whole_max_shifted`` lets any such alignment stand."""
+def _picture_tracker(picture, max_shifted: float) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
+                                                            np.ndarray]:
+    """A tracker of ``picture()`` in ``_smeared_view`` with ``whole_max_shifted``: tracker,
+    prepared picture, frame and ``frame_from_ref``."""
     config = TrackerConfig(whole_max_shifted=max_shifted)
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("picture", picture()), config)
@@ -480,6 +478,16 @@ def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture,
     gray, frame_from_ref = _smeared_view(picture())
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
+    return tracker, prepared, gray, frame_from_ref
+
+
+@pytest.mark.parametrize("picture, max_shifted, kept", [
+    (_blobs, 0.8, True), (_soft, 0.8, False), (_soft, 1.0, True)])
+def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture, max_shifted, kept):
+    """Started from the true pose, both pictures align to the smeared frame (correlation
+    ~0.999); the soft one correlates almost as well shifted by a tenth of its size (0.93 of
+    that), so it is not kept, unless ``whole_max_shifted`` lets any such alignment stand."""
+    tracker, prepared, gray, frame_from_ref = _picture_tracker(picture, max_shifted)
     state = _State()
     smear = np.array([-18.0, 0.0])
     assert tracker._whole_aligned(prepared, state, gray, np.linalg.inv(frame_from_ref), smear) == kept
@@ -491,13 +499,7 @@ def test_a_whole_picture_pass_that_loses_the_picture_is_not_kept(monkeypatch):
     """Each pass of the whole-picture alignment starts from the last; one that leaves the
     picture where it no longer correlates by ``blur_min_correlation`` (here 40 frame px
     off, as a soft picture may run) is dropped, and the alignment before it stands."""
-    config = TrackerConfig(whole_max_shifted=1.0)
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("picture", _soft()), config)
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
-    gray, frame_from_ref = _smeared_view(_soft())
-    tracker.gate = MotionGate(1280, 720)
-    tracker.gate.update(gray)
+    tracker, prepared, gray, frame_from_ref = _picture_tracker(_soft, 1.0)
     true_h = np.linalg.inv(frame_from_ref)
     off_h = true_h @ np.array([[1.0, 0.0, -40.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     poses = iter([true_h, off_h, off_h])
