@@ -417,17 +417,25 @@ def _smeared_view(picture: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     return cv2.filter2D(gray, -1, np.full((1, 18), 1 / 18, np.float32)), frame_from_ref
 
 
+def _picture_tracker(picture, config: TrackerConfig = TrackerConfig(), shown: bool = True) -> tuple[
+        AnchorTracker, PreparedReference, np.ndarray, np.ndarray]:
+    """A tracker of ``picture()`` with ``config``, and ``_smeared_view`` of it (of the bare
+    wall where not ``shown``): tracker, prepared picture, frame and ``frame_from_ref``."""
+    camera = CameraModel.ideal(1280, 720)
+    prepared = prepare_reference(Reference("picture", picture()), config)
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
+    gray, frame_from_ref = _smeared_view(picture() if shown else None)
+    tracker.gate = MotionGate(1280, 720)
+    tracker.gate.update(gray)
+    return tracker, prepared, gray, frame_from_ref
+
+
 def _blob_tracker(picture: bool, step: float) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
                                                        np.ndarray, np.ndarray]:
     """A tracker of the blobs in ``_smeared_view(picture)``, the view having moved ``step``
     px (horizontally) since the last frame: tracker, prepared blobs, frame,
     ``frame_from_ref`` and a gaze point on the picture (or where it would be)."""
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("blobs", _blobs()), TrackerConfig())
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
-    gray, frame_from_ref = _smeared_view(_blobs() if picture else None)
-    tracker.gate = MotionGate(1280, 720)
-    tracker.gate.update(gray)
+    tracker, prepared, gray, frame_from_ref = _picture_tracker(_blobs, shown=picture)
     tracker.gate.step = np.array([step, 0.0])
     gaze = apply(frame_from_ref, np.array([[250.0, 120.0]]))[0]
     return tracker, prepared, gray, frame_from_ref, gaze
@@ -467,27 +475,14 @@ def _soft(w: int = 384, h: int = 300) -> np.ndarray:
     return (60 + 120 * np.exp(-((x - w / 2) ** 2 + (y - h / 2) ** 2) / (2 * 110.0**2))).astype(np.uint8)
 
 
-def _picture_tracker(picture, max_shifted: float) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
-                                                            np.ndarray]:
-    """A tracker of ``picture()`` in ``_smeared_view`` with ``whole_max_shifted``: tracker,
-    prepared picture, frame and ``frame_from_ref``."""
-    config = TrackerConfig(whole_max_shifted=max_shifted)
-    camera = CameraModel.ideal(1280, 720)
-    prepared = prepare_reference(Reference("picture", picture()), config)
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
-    gray, frame_from_ref = _smeared_view(picture())
-    tracker.gate = MotionGate(1280, 720)
-    tracker.gate.update(gray)
-    return tracker, prepared, gray, frame_from_ref
-
-
 @pytest.mark.parametrize("picture, max_shifted, kept", [
     (_blobs, 0.8, True), (_soft, 0.8, False), (_soft, 1.0, True)])
 def test_a_whole_picture_alignment_is_kept_only_where_it_is_pinned_down(picture, max_shifted, kept):
     """Started from the true pose, both pictures align to the smeared frame (correlation
     ~0.999); the soft one correlates almost as well shifted by a tenth of its size (0.93 of
     that), so it is not kept, unless ``whole_max_shifted`` lets any such alignment stand."""
-    tracker, prepared, gray, frame_from_ref = _picture_tracker(picture, max_shifted)
+    config = TrackerConfig(whole_max_shifted=max_shifted)
+    tracker, prepared, gray, frame_from_ref = _picture_tracker(picture, config)
     state = _State()
     smear = np.array([-18.0, 0.0])
     assert tracker._whole_aligned(prepared, state, gray, np.linalg.inv(frame_from_ref), smear) == kept
@@ -499,7 +494,7 @@ def test_a_whole_picture_pass_that_loses_the_picture_is_not_kept(monkeypatch):
     """Each pass of the whole-picture alignment starts from the last; one that leaves the
     picture where it no longer correlates by ``blur_min_correlation`` (here 40 frame px
     off, as a soft picture may run) is dropped, and the alignment before it stands."""
-    tracker, prepared, gray, frame_from_ref = _picture_tracker(_soft, 1.0)
+    tracker, prepared, gray, frame_from_ref = _picture_tracker(_soft, TrackerConfig(whole_max_shifted=1.0))
     true_h = np.linalg.inv(frame_from_ref)
     off_h = true_h @ np.array([[1.0, 0.0, -40.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     poses = iter([true_h, off_h, off_h])

@@ -730,8 +730,8 @@ class AnchorTracker:
         ``blur_min_correlation``) into one that does not is dropped: ECC counts only the
         part of the picture still inside the frame crop it was given, and on a soft
         picture, which correlates almost as well a little off, a pass could run tens of
-        pixels away (74 reference px on the test's glow) while that part correlated at
-        0.996 and the whole picture at 0.66."""
+        pixels away (on an AMD EPYC, 74 reference px on the soft glow of the tests) while
+        that part correlated at 0.996 and the whole picture at 0.66."""
         least = self.cfg.blur_min_correlation
         s.h = h
         if not self._refine(ref, s, gray, levels=3, blur=blur):
