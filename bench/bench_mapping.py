@@ -3,7 +3,7 @@ and the thesis's chained method.
 
     python bench/bench_mapping.py [--scenes calm fast crowd walk walk_back] [--seed 1] [--out bench_out]
                                   [--no-naive] [--no-chain] [--no-keyframe]
-                                  [--keyframe-only | --speed-only | --no-speed] [--repeats 3]
+                                  [--keyframe-only | --speed-only | --no-speed] [--repeats 3] [--floor]
 
 Renders each scene once (1280x720, the scene's default length; kept in --out and
 reused).  Reference mode: maps it with every painting as a reference by gazemap and the
@@ -11,7 +11,9 @@ naive peer.  Keyframe mode (the thesis's workflow): maps it onto the synthetic
 keyframe with its paintings as ROIs by gazemap and by ``--method chain``.  Scores all
 against the truth, then times the whole job (decode, track, map, write) with one
 reference for gazemap and the peer on the calm clip, in turn, ``--repeats`` times, and
-reports the medians and their ratio.  Prints Markdown tables.
+reports the medians and their ratio.  ``--floor`` adds a mapping whose every frame has
+its true homography (``bench/floor.py``): the error and drift that frames alone leave.
+Prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import cv2
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from floor import floor_map  # noqa: E402
 from naive import naive_map  # noqa: E402
 
 from gazemap import __version__, open_recording  # noqa: E402
@@ -70,20 +73,26 @@ def _fmt(v) -> str:
     return "—" if v is None or v != v else f"{v:.3f}"
 
 
-def accuracy(scenes: list[str], out: Path, seed: int, naive: bool) -> list[dict]:
+METHODS = {
+    "gazemap": lambda path, rec, refs: map_recording(rec, refs),
+    "naive SIFT": lambda path, rec, refs: naive_map(rec, refs),
+    "true homographies": floor_map,
+}
+"""The reference-mode mappings compared, each given the clip's folder, recording and references."""
+
+
+def accuracy(scenes: list[str], out: Path, seed: int, naive: bool, floor: bool = False) -> list[dict]:
     rows = []
     for scene in scenes:
         path = _recording(out, scene, seed)
         rec = open_recording(path)
         refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
-        ours = map_recording(rec, refs)
-        rows.append({"scene": scene, "method": "gazemap", "refs": len(refs),
-                     "fps": ours.run["frames_per_second"], **_score(path, ours, refs)})
-        if naive:
-            peer = naive_map(rec, refs)
-            rows.append({"scene": scene, "method": "naive SIFT", "refs": len(refs),
-                         "fps": peer.run["frames_per_second"], **_score(path, peer, refs)})
-        print(json.dumps(rows[-2:] if naive else rows[-1:], default=float), file=sys.stderr)
+        methods = ["gazemap"] + ["naive SIFT"] * naive + ["true homographies"] * floor
+        for method in methods:
+            result = METHODS[method](path, rec, refs)
+            rows.append({"scene": scene, "method": method, "refs": len(refs),
+                         "fps": result.run["frames_per_second"], **_score(path, result, refs)})
+        print(json.dumps(rows[-len(methods):], default=float), file=sys.stderr)
     return rows
 
 
@@ -161,12 +170,15 @@ def main() -> None:
     ap.add_argument("--no-speed", action="store_true",
                     help="skip the whole-job speed run (accuracy on other seeds, held aside)")
     ap.add_argument("--repeats", type=int, default=3, help="turns of the speed run (median reported)")
+    ap.add_argument("--floor", action="store_true",
+                    help="also map with every frame's true homography (bench/floor.py): what frames allow")
     args = ap.parse_args()
     if args.speed_only:
         print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
         print(_speed_line(*speed(args.out, args.seed, args.repeats)))
         return
-    rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive)
+    rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive,
+                                                   args.floor)
     kf_rows = [] if args.no_keyframe else keyframe_accuracy(args.scenes, args.out, args.seed,
                                                             not args.no_chain)
     print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")

@@ -12,7 +12,8 @@ from gazemap.errors import ConfigError
 from gazemap.synth import SynthOptions, scene_names, synthesize
 from gazemap.synth.motion import Trajectory
 from gazemap.synth.scenes import build_scene
-from gazemap.synth.score import score_mapping
+from gazemap.synth.score import score_mapping, true_homographies
+from gazemap.tracking.homography import apply
 from gazemap.video import VideoReader
 
 
@@ -96,6 +97,34 @@ def test_keyframe_corners_are_projected_painting_corners(calm_rec):
         world = np.array(next(p for p in scene["paintings"] if p["name"] == aoi["name"])["corners_world"])
         np.testing.assert_allclose(_project(cam, world, pos[key["keyframe"]], rot[key["keyframe"]]),
                                    aoi["corners"], atol=1e-3)
+
+
+def test_true_homographies_take_projected_painting_points_to_their_reference_pixels(calm_rec):
+    """Points of each painting in view, projected into frames with OpenCV's own fisheye
+    model and undistorted, land on their reference pixels (u W - 0.5, v H - 0.5); frames
+    where none of the painting is in view have none."""
+    cam = load_camera(calm_rec / "camera.json")
+    p = cam.undistorted_camera_matrix(1.0)
+    scene = json.loads((calm_rec / "truth" / "scene.json").read_text())
+    frames = pd.read_csv(calm_rec / "truth" / "frames.csv")
+    pos, rot = _poses(calm_rec, "frame")
+    hs = true_homographies(calm_rec, p)
+    assert set(hs) == {q["name"] for q in scene["paintings"]}
+    uv = np.random.default_rng(1).uniform(0, 1, size=(50, 2))
+    checked = 0
+    for painting in scene["paintings"]:
+        name = painting["name"]
+        w, h = painting["reference_size"]
+        view = frames[frames["reference"] == name].set_index("frame")["in_view_fraction"]
+        located = np.isfinite(hs[name][:, 0, 0])
+        assert len(located) == len(pos)
+        assert not located[view.reindex(range(len(pos))).fillna(0).to_numpy() == 0].any()
+        for f in np.nonzero(located)[0][::7]:
+            world = np.array([_world_point(scene, name, u, v) for u, v in uv])
+            und = cam.undistorted_from_raw(_project(cam, world, pos[f], rot[f]), p)
+            np.testing.assert_allclose(apply(hs[name][f], und), uv * [w, h] - 0.5, atol=1e-3)
+            checked += 1
+    assert checked >= 10
 
 
 def test_eye_stays_within_35_degrees_of_the_head(render):

@@ -23,13 +23,15 @@ Measures (samples with confidence >= 0.6 only):
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import pandas as pd
 
-__all__ = ["score_mapping", "score_keyframe", "truth_annotations"]
+__all__ = ["score_mapping", "score_keyframe", "truth_annotations", "true_homographies"]
 
 
 def _f1(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -132,3 +134,34 @@ def truth_annotations(truth_gaze: pd.DataFrame, first_frame_time: float) -> pd.D
     starts, stops = np.concatenate([[0], change]), np.concatenate([change, [len(aoi)]])
     rows = [(aoi[a], t[a], t[b - 1]) for a, b in zip(starts, stops, strict=True) if aoi[a]]
     return pd.DataFrame(rows, columns=["aoi", "start", "end"])
+
+
+def true_homographies(rec_dir: Path, p: np.ndarray) -> dict[str, np.ndarray]:
+    """Each painting's true ``ref_from_undistorted`` (F, 3, 3) at every frame of a
+    synthetic recording, for the undistorted view of camera matrix ``p``: from its world
+    corners (``truth/scene.json``) seen with each frame's camera pose
+    (``truth/poses.csv``); NaN where none of it is in view (``truth/frames.csv``) or a
+    corner lies behind the camera.  What a registration without error would give."""
+    scene = json.loads((rec_dir / "truth" / "scene.json").read_text())
+    poses = pd.read_csv(rec_dir / "truth" / "poses.csv")
+    poses = poses[poses["kind"] == "frame"]
+    world_from_camera = poses[[f"r{i}{j}" for i in range(3) for j in range(3)]].to_numpy().reshape(-1, 3, 3)
+    position = poses[["x", "y", "z"]].to_numpy()
+    frames = pd.read_csv(rec_dir / "truth" / "frames.csv")
+    n = len(poses)
+    out = {}
+    for painting in scene["paintings"]:
+        name = painting["name"]
+        w, h = painting["reference_size"]
+        ref_corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        # camera coordinates of the corners: world_from_camera transposed, applied to X - pos
+        cam = np.einsum("fkj,fji->fki", np.array(painting["corners_world"])[None] - position[:, None],
+                        world_from_camera)
+        in_view = frames[frames["reference"] == name].set_index("frame")["in_view_fraction"]
+        seen = (in_view.reindex(range(n)).fillna(0).to_numpy() > 0) & (cam[..., 2] > 0).all(axis=1)
+        hs = np.full((n, 3, 3), np.nan)
+        for k in np.nonzero(seen)[0]:
+            und = cam[k, :, :2] / cam[k, :, 2:3] @ p[:2, :2].T + p[:2, 2]
+            hs[k], _ = cv2.findHomography(und, ref_corners, 0)  # exact through 4 points, in float64
+        out[name] = hs
+    return out
