@@ -10,7 +10,7 @@ from gazemap.errors import FormatError
 from gazemap.mapping.aoi import AOI, load_aois, whole_image_aoi
 from gazemap.mapping.engine import _located_positions, _near
 from gazemap.references import Reference
-from gazemap.tracking.homography import apply, estimate, plausible
+from gazemap.tracking.homography import apply, estimate, inverse, plausible
 
 
 def test_whole_image_aoi_is_pixel_centre_normalization():
@@ -158,6 +158,29 @@ def test_where_a_frame_sees_the_corners_across_its_horizon_the_positions_decide(
     np.testing.assert_allclose(apply(hs[3], und)[0, 0], 40.0)
     out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
     np.testing.assert_allclose(out[0, 0], 1930 / 16)
+
+
+def test_a_singular_homography_is_inverted_to_nan_and_the_others_exactly():
+    hs = np.array([[[2.0, 0, 10], [0, 1, -5], [0, 0, 1]], [[1.0, 0, 30], [0, 0, 0], [0, 0, 1]]])
+    inv = inverse(hs)
+    np.testing.assert_allclose(inv[0] @ hs[0], np.eye(3), atol=1e-12)
+    assert np.isnan(inv[1]).all()
+    assert np.isnan(inverse(hs[1])).all() and np.allclose(inverse(hs[0]), inv[0])
+
+
+def test_a_frame_with_a_singular_homography_leaves_the_positions_to_decide():
+    # frames 0-2 move the view by 10 px each; frame 3's homography is singular (a
+    # degenerate estimate, as a peer's RANSAC can give): no outline through the corners
+    # can be made from it, and the sample halfway between frames 1 and 2 is placed on the
+    # cubic through the gaze point's positions, frame 3's being (130, 0):
+    # ((-100 + 9 * 110 + 9 * 120 - 130) / 16, (-50 + 9 * 50 + 9 * 50 - 0) / 16)
+    times = 0.1 * np.arange(4)
+    und = np.array([[100.0, 50.0]])
+    i0, i1, w = np.array([1]), np.array([2]), np.array([0.5])
+    hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
+    hs[3] = [[1, 0, 30], [0, 0, 0], [0, 0, 1]]
+    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
+    np.testing.assert_allclose(out[0], [1840 / 16, 850 / 16])
 
 
 def test_positions_far_outside_the_reference_are_not_near_it():

@@ -36,7 +36,7 @@ from gazemap.viz import (
     write_reference_video,
     write_scene_video,
 )
-from gazemap.viz.video import STATUS_COLOURS
+from gazemap.viz.video import STATUS_COLOURS, project_to_raw
 
 
 # ----------------------------------------------------------------- fixations
@@ -285,6 +285,18 @@ def test_scene_video_shows_gaze_where_it_was(tmp_path, small, mapped):
         img = reader.read(frame, gray=False)
     patch = img[xy[1] - 1: xy[1] + 2, xy[0] - 1: xy[0] + 2].reshape(-1, 3).mean(axis=0)
     assert np.abs(patch - STATUS_COLOURS["mapped"]).max() < 60
+
+
+def test_reference_outlines_project_to_raw_pixels_and_a_singular_homography_to_none():
+    """The overlay's outline of a reference: through the inverse homography and the lens;
+    a singular homography (a degenerate row of a homographies.csv) draws nothing."""
+    p = THESIS_CAMERA.undistorted_camera_matrix()
+    ref_pts = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 50.0]])
+    shift = np.array([[1.0, 0, -600], [0, 1, -300], [0, 0, 1]])  # undistorted px -> reference px
+    raw = project_to_raw(ref_pts, shift, THESIS_CAMERA, p)
+    np.testing.assert_allclose(THESIS_CAMERA.undistorted_from_raw(raw, p), ref_pts + [600, 300], atol=1e-6)
+    singular = np.array([[1.0, 0, 30], [0, 0, 0], [0, 0, 1]])
+    assert np.isnan(project_to_raw(ref_pts, singular, THESIS_CAMERA, p)).all()
 
 
 def test_reference_view_shows_the_mapped_gaze(tmp_path, mapped):

@@ -41,7 +41,7 @@ from ..tracking.anchor import (
     prepare_reference,
 )
 from ..tracking.config import TrackerConfig
-from ..tracking.homography import apply, image_corners
+from ..tracking.homography import apply, image_corners, inverse
 from ..video import VideoReader, bracket, nearest
 from .aoi import AOI, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
@@ -534,9 +534,9 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
 
 def _frame_corners(ref_from_frame: Array, ref_corners: Array) -> Array:
     """Where each homography (M, 3, 3) sees the reference's corners (4, 2) in the frame:
-    (M, 4, 2), NaN where the corners straddle the frame's horizon."""
+    (M, 4, 2), NaN where the corners straddle the frame's horizon or it is singular."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        hom = np.einsum("mij,kj->mki", np.linalg.inv(ref_from_frame),
+        hom = np.einsum("mij,kj->mki", inverse(ref_from_frame),
                         np.column_stack([ref_corners, np.ones(4)]))
         pts = hom[..., :2] / hom[..., 2:3]
     one_side = (np.sign(hom[..., 2]) == np.sign(hom[..., :1, 2])).all(axis=1)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Estimate", "estimate", "apply", "plausible"]
+__all__ = ["Estimate", "estimate", "apply", "inverse", "plausible"]
 
 Array = NDArray[np.floating]  # float32 or float64
 
@@ -30,6 +30,19 @@ class Estimate:
 
     def __bool__(self) -> bool:
         return self.ok
+
+
+def inverse(hs: Array) -> Array:
+    """Inverses of homographies (3, 3) or (M, 3, 3); NaN for a singular one (a degenerate
+    estimate, or a table written by another tool), where ``np.linalg.inv`` raises for
+    the whole stack."""
+    hs = np.asarray(hs, np.float64)
+    try:
+        return np.linalg.inv(hs)
+    except np.linalg.LinAlgError:
+        if hs.ndim == 2:
+            return np.full((3, 3), np.nan)
+        return np.stack([inverse(h) for h in hs]) if len(hs) else hs.copy()
 
 
 def apply(h: Array, pts: Array) -> Array:

@@ -22,7 +22,7 @@ from ..errors import CancelledError
 from ..mapping.aoi import AOI
 from ..mapping.engine import MappingResult
 from ..recording import Recording
-from ..tracking.homography import image_corners
+from ..tracking.homography import image_corners, inverse
 from ..video import VideoReader, VideoWriter
 
 __all__ = ["STATUS_COLOURS", "write_scene_video", "write_reference_video", "outline_ref",
@@ -52,8 +52,9 @@ def _transform(h: Array, pts: Array) -> Array:
 
 
 def project_to_raw(ref_pts: Array, ref_from_und: Array, camera: CameraModel, p: Array) -> Array:
-    """Reference points into raw scene pixels (NaN where not visible)."""
-    und = _transform(np.linalg.inv(ref_from_und), ref_pts)
+    """Reference points into raw scene pixels (NaN where not visible, and all NaN for a
+    singular homography)."""
+    und = _transform(inverse(ref_from_und), ref_pts)
     with np.errstate(invalid="ignore"):
         far = ~(np.abs(und) < 1e5).all(axis=1)
     und[far] = np.nan
