@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from naive import mapped_from_frames
 
-from gazemap.mapping.aoi import whole_image_aoi
-from gazemap.mapping.engine import MapConfig, MappingResult, _assemble
+from gazemap.mapping.engine import MapConfig, MappingResult
 from gazemap.recording import Recording
 from gazemap.references import Reference
 from gazemap.synth.score import true_homographies
@@ -25,19 +25,10 @@ from gazemap.tracking.anchor import LOST, REGISTERED
 
 def floor_map(path: Path, rec: Recording, refs: list[Reference]) -> MappingResult:
     t_start = time.perf_counter()
-    config = MapConfig()
-    p = rec.camera.undistorted_camera_matrix(config.balance)
+    p = rec.camera.undistorted_camera_matrix(MapConfig().balance)
     true = true_homographies(path, p)
-    n = rec.frame_count
-    hs = {r.name: true[r.name][:n] for r in refs}
+    hs = {r.name: true[r.name][:rec.frame_count] for r in refs}
     status = {name: np.where(np.isfinite(h[:, 0, 0]), REGISTERED, LOST).astype(np.int8)
               for name, h in hs.items()}
     inliers = {name: s.astype(np.int32) for name, s in status.items()}
-    occl = {r.name: np.full(len(rec.gaze), np.nan) for r in refs}
-    aois = [whole_image_aoi(r.name, *r.size) for r in refs]
-    und = rec.camera.undistorted_from_raw(rec.gaze.xy, p)
-    result = _assemble(rec, refs, aois, config, (0, n), und, hs, status, inliers, occl)
-    total = time.perf_counter() - t_start
-    result.run.update({"method": "true homographies", "frames_per_second": n / total,
-                       "timings": {"total_s": total}})
-    return result
+    return mapped_from_frames(rec, refs, p, hs, status, inliers, "true homographies", t_start)

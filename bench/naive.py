@@ -39,13 +39,22 @@ def naive_map(rec: Recording, refs: list[Reference], max_frames: int | None = No
             und = rec.camera.undistorted_from_raw(pts, p)
             for r, (rp, rd) in zip(refs, ref_feats, strict=True):
                 _register(matcher, und, desc, rp, rd, i, hs[r.name], status[r.name], inliers[r.name])
+    return mapped_from_frames(rec, refs, p, hs, status, inliers, "naive-sift", t_start)
+
+
+def mapped_from_frames(rec: Recording, refs: list[Reference], p: np.ndarray, hs: dict[str, np.ndarray],
+                       status: dict[str, np.ndarray], inliers: dict[str, np.ndarray], method: str,
+                       t_start: float) -> MappingResult:
+    """The result of per-frame homographies ``hs`` (F, 3, 3 per reference; undistorted
+    view ``p``) of the first F frames: each gaze sample mapped by gazemap's own mapping
+    through the frames around it, onto whole-image AOIs, with no occlusion check."""
+    n = len(next(iter(hs.values())))
     occl = {r.name: np.full(len(rec.gaze), np.nan) for r in refs}
     aois = [whole_image_aoi(r.name, *r.size) for r in refs]
     und = rec.camera.undistorted_from_raw(rec.gaze.xy, p)
     result = _assemble(rec, refs, aois, MapConfig(), (0, n), und, hs, status, inliers, occl)
     total = time.perf_counter() - t_start
-    result.run.update({"method": "naive-sift", "frames_per_second": n / total,
-                       "timings": {"total_s": total}})
+    result.run.update({"method": method, "frames_per_second": n / total, "timings": {"total_s": total}})
     return result
 
 
