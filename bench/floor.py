@@ -30,5 +30,5 @@ def floor_map(path: Path, rec: Recording, refs: list[Reference]) -> MappingResul
     hs = {r.name: true[r.name][:rec.frame_count] for r in refs}
     status = {name: np.where(np.isfinite(h[:, 0, 0]), REGISTERED, LOST).astype(np.int8)
               for name, h in hs.items()}
-    inliers = {name: s.astype(np.int32) for name, s in status.items()}
+    inliers = {name: s.astype(np.int32) for name, s in status.items()}  # where pictures overlap, any
     return mapped_from_frames(rec, refs, p, hs, status, inliers, "true homographies", t_start)

@@ -154,9 +154,7 @@ def true_homographies(rec_dir: Path, p: np.ndarray) -> dict[str, np.ndarray]:
         name = painting["name"]
         w, h = painting["reference_size"]
         ref_corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
-        # camera coordinates of the corners: world_from_camera transposed, applied to X - pos
-        cam = np.einsum("fkj,fji->fki", np.array(painting["corners_world"])[None] - position[:, None],
-                        world_from_camera)
+        cam = (np.array(painting["corners_world"])[None] - position[:, None]) @ world_from_camera
         in_view = frames[frames["reference"] == name].set_index("frame")["in_view_fraction"]
         seen = (in_view.reindex(range(n)).fillna(0).to_numpy() > 0) & (cam[..., 2] > 0).all(axis=1)
         hs = np.full((n, 3, 3), np.nan)

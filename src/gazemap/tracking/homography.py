@@ -42,7 +42,7 @@ def inverse(hs: Array) -> Array:
     except np.linalg.LinAlgError:
         if hs.ndim == 2:
             return np.full((3, 3), np.nan)
-        return np.stack([inverse(h) for h in hs]) if len(hs) else hs.copy()
+        return np.stack([inverse(h) for h in hs])
 
 
 def apply(h: Array, pts: Array) -> Array:
