@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazemap.camera import THESIS_CAMERA, CameraModel, load_camera
+from gazemap.camera import THESIS_CAMERA, CameraModel, RawLattice, load_camera
 from gazemap.errors import FormatError, MissingFileError
 
 NEON = CameraModel("pinhole", 1600, 1200,
@@ -51,6 +51,33 @@ def test_round_trip_over_whole_frame(cam):
     p = cam.undistorted_camera_matrix()
     und = cam.undistorted_from_raw(pts[ok], p)
     assert np.abs(cam.raw_from_undistorted(und, p) - pts[ok]).max() < 0.01
+
+
+@pytest.mark.parametrize("cam", [THESIS_CAMERA, NEON])
+def test_lattice_gives_each_node_its_undistorted_pixel(cam):
+    """Grids read from the kept tiles, anywhere (across tiles, before the frame's first
+    pixel and past its last), hold what undistorting their nodes gives: exactly for the
+    pinhole model, whose solver works point by point; for the fisheye one within the
+    last bits (its Newton iterations stop when all points of a call have converged)."""
+    p = cam.undistorted_camera_matrix()
+    lattice = RawLattice(cam, p, step=8, tile=16)
+    rng = np.random.default_rng(3)
+    for x0, y0, nx, ny in [(-13, -5, 40, 30), (0, 0, 1, 1), (cam.width - 7, cam.height - 130, 3, 20),
+                           *((int(rng.integers(-9, cam.width)), int(rng.integers(-9, cam.height)),
+                              int(rng.integers(1, 70)), int(rng.integers(1, 70))) for _ in range(20))]:
+        xx, yy = np.meshgrid(x0 + 8.0 * np.arange(nx), y0 + 8.0 * np.arange(ny))
+        want = cam.undistorted_from_raw(np.column_stack([xx.ravel(), yy.ravel()]), p).reshape(ny, nx, 2)
+        got = lattice.grid(x0, y0, nx, ny)
+        assert got.shape == (ny, nx, 2)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        if cam.model == "pinhole":
+            np.testing.assert_array_equal(got, want)
+        else:
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    # a second read of a place comes from the kept tiles
+    kept = len(lattice._tiles)
+    lattice.grid(-13, -5, 40, 30)
+    assert len(lattice._tiles) == kept
 
 
 def test_fisheye_rays_beyond_the_model_range_are_nan():

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from .errors import FormatError, MissingFileError
 
-__all__ = ["CameraModel", "THESIS_CAMERA", "load_camera"]
+__all__ = ["CameraModel", "RawLattice", "THESIS_CAMERA", "load_camera"]
 
 Model = Literal["fisheye", "pinhole", "none"]
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
@@ -331,14 +331,7 @@ class CameraModel:
 
     def _pinhole_r_max(self) -> float:
         """Undistorted radius where the radial distortion stops rising (model's range)."""
-        d = np.zeros(8)
-        d[: min(8, self.dist_coeffs.size)] = self.dist_coeffs[:8]
-        k1, k2, _, _, k3, k4, k5, k6 = d
-        r = np.linspace(0.0, 20.0, 40001)
-        r2 = r * r
-        rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        falling = np.nonzero(np.diff(rd) <= 0)[0]
-        return float(r[falling[0]]) if falling.size else float("inf")
+        return _r_max(tuple(self.dist_coeffs[:8].tolist()))
 
     def _solve_step(self, xy: Array, target: Array, eps: float = 1e-7) -> Array:
         f0 = self._pinhole_distort(xy) - target
@@ -349,6 +342,18 @@ class CameraModel:
             dx = (fy[:, 1] * f0[:, 0] - fy[:, 0] * f0[:, 1]) / det
             dy = (-fx[:, 1] * f0[:, 0] + fx[:, 0] * f0[:, 1]) / det
         return np.nan_to_num(np.column_stack([dx, dy]))
+
+
+@lru_cache(maxsize=64)
+def _r_max(coeffs: tuple[float, ...]) -> float:
+    d = np.zeros(8)
+    d[: len(coeffs)] = coeffs
+    k1, k2, _, _, k3, k4, k5, k6 = d
+    r = np.linspace(0.0, 20.0, 40001)
+    r2 = r * r
+    rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    falling = np.nonzero(np.diff(rd) <= 0)[0]
+    return float(r[falling[0]]) if falling.size else float("inf")
 
 
 @lru_cache(maxsize=64)
@@ -385,6 +390,47 @@ def _solve_monotone(func: Any, target: Array, upper: float) -> Array:
         x = x_new
     fmax, _ = func(np.array([upper]))
     return np.where(target <= fmax[0] + 1e-12, x, np.nan)
+
+
+class RawLattice:
+    """Undistorted pixels (the view of camera matrix ``p``) of raw pixels on lattices of
+    every ``step``-th pixel, undistorted once per tile of ``tile`` x ``tile`` nodes and
+    kept.  Dense maps of frame crops, taken again and again around the same places, read
+    their coarse grids here instead of undistorting them afresh (with a pinhole model's
+    eight coefficients that was nearly half of a keyframe job's time).  Each node holds
+    what :meth:`CameraModel.undistorted_from_raw` gives for it.  Threads may share one
+    (a tile that two miss at once is computed twice, alike)."""
+
+    def __init__(self, camera: CameraModel, p: Array, step: int = 8, tile: int = 16):
+        self.camera, self.p, self.step, self.tile = camera, p, step, tile
+        self._tiles: dict[tuple[int, int, int, int], Array] = {}
+
+    def grid(self, x0: int, y0: int, nx: int, ny: int) -> Array:
+        """Undistorted pixels, shape (ny, nx, 2), of the raw pixels
+        (x0 + step * i, y0 + step * j), i < nx, j < ny (any integers x0, y0)."""
+        s, t = self.step, self.tile
+        i0, ox = divmod(x0, s)
+        j0, oy = divmod(y0, s)
+        out = np.empty((ny, nx, 2))
+        for tj in range(j0 // t, (j0 + ny - 1) // t + 1):
+            c, d = max(tj * t, j0), min(tj * t + t, j0 + ny)
+            for ti in range(i0 // t, (i0 + nx - 1) // t + 1):
+                a, b = max(ti * t, i0), min(ti * t + t, i0 + nx)
+                block = self._tile(ox, oy, ti, tj)
+                out[c - j0:d - j0, a - i0:b - i0] = block[c - tj * t:d - tj * t, a - ti * t:b - ti * t]
+        return out
+
+    def _tile(self, ox: int, oy: int, ti: int, tj: int) -> Array:
+        key = (ox, oy, ti, tj)
+        block = self._tiles.get(key)
+        if block is None:
+            s, t = self.step, self.tile
+            xx, yy = np.meshgrid(ox + s * np.arange(ti * t, ti * t + t, dtype=np.float64),
+                                 oy + s * np.arange(tj * t, tj * t + t, dtype=np.float64))
+            pts = np.column_stack([xx.ravel(), yy.ravel()])
+            block = self.camera.undistorted_from_raw(pts, self.p).reshape(t, t, 2)
+            self._tiles[key] = block
+        return block
 
 
 THESIS_CAMERA = CameraModel(

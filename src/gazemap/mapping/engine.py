@@ -28,6 +28,7 @@ from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from .._imaging import in_mask, inside
+from ..camera import RawLattice
 from ..errors import CancelledError, ConfigError
 from ..recording import LOW_CONFIDENCE, Recording
 from ..references import Reference, load_reference
@@ -199,6 +200,7 @@ class _Job:
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._done = self._total = 0  # frames done and to do (progress)
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
+        self.lattice = RawLattice(rec.camera, p)  # shared by the job's trackers
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
         self.near = nearest(rec.frame_times, g.timestamps, tolerance=rec.frame_interval)
@@ -323,7 +325,7 @@ class _Job:
                 continue
             located = np.nonzero(st[n][k:stop - c_start])[0]
             end = b + (int(located[0]) if located.size else stop - b)
-            tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker)
+            tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker, self.lattice)
             scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: []}
             frames = self._timed(reader.frames(b - 1, end))
             for index, gray, h, count in tracker.follow_on(ref, hs[n][k - 1], frames):
@@ -363,7 +365,7 @@ class _Job:
                     newest = index
                     self._report(1)
 
-        tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker)
+        tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker, self.lattice)
         res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
                                              core=count)
         out: dict[str, dict[str, np.ndarray]] = {}

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._imaging import in_mask
-from ..camera import CameraModel
+from ..camera import CameraModel, RawLattice
 from ..references import Reference
 from .blocks import agreeing, block_shifts
 from .config import TrackerConfig
@@ -324,8 +324,10 @@ class AnchorTracker:
     """Registers frames to references; one instance per recording."""
 
     def __init__(self, camera: CameraModel, p: Array, references: list[PreparedReference],
-                 config: TrackerConfig = TrackerConfig()):
+                 config: TrackerConfig = TrackerConfig(), lattice: RawLattice | None = None):
         self.camera, self.p, self.refs, self.cfg = camera, p, references, config
+        # undistorted raw pixels for the dense maps of crops; a job's trackers share one
+        self.lattice = lattice if lattice is not None else RawLattice(camera, p)
         self._px = camera.width / 1280.0  # thresholds are given at 1280 px width
         # the chunk's last frames: undistorted gaze, and the view's motion into each (px)
         self.gaze_history: deque[Array | None] = deque(maxlen=config.backfill_frames + 1)
@@ -1192,15 +1194,14 @@ class AnchorTracker:
         ref_xy = np.column_stack([mx[cy, cx], my[cy, cx]])
         return self._adopt(ref, s, frame_xy, ref_xy)
 
-    def _ref_maps(self, h: Array, x0: int, y0: int, x1: int, y1: int,
-                  step: int = 8) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """Reference pixel of every raw pixel of a crop, from a coarse grid (smooth)."""
-        gx = np.arange(x0, x1 + step, step, dtype=np.float64)
-        gy = np.arange(y0, y1 + step, step, dtype=np.float64)
-        xx, yy = np.meshgrid(gx, gy)
-        ref = apply(h, self.camera.undistorted_from_raw(np.column_stack([xx.ravel(), yy.ravel()]),
-                                                        self.p))
-        ref = np.nan_to_num(ref, nan=-1e4).reshape(len(gy), len(gx), 2).astype(np.float32)
+    def _ref_maps(self, h: Array, x0: int, y0: int, x1: int,
+                  y1: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Reference pixel of every raw pixel of a crop, from a coarse grid (smooth) whose
+        nodes sit on every ``lattice.step``-th pixel from the crop's corner."""
+        step = self.lattice.step
+        nx, ny = -(-(x1 + step - x0) // step), -(-(y1 + step - y0) // step)
+        ref = apply(h, self.lattice.grid(x0, y0, nx, ny).reshape(-1, 2))
+        ref = np.nan_to_num(ref, nan=-1e4).reshape(ny, nx, 2).astype(np.float32)
         # the coarse grid's nodes sit at crop pixels 0, step, 2*step...; sample it there
         fx = (np.arange(x1 - x0, dtype=np.float32) / step)
         fy = (np.arange(y1 - y0, dtype=np.float32) / step)
