@@ -397,9 +397,10 @@ class RawLattice:
     every ``step``-th pixel, undistorted once per tile of ``tile`` x ``tile`` nodes and
     kept.  Dense maps of frame crops, taken again and again around the same places, read
     their coarse grids here instead of undistorting them afresh (with a pinhole model's
-    eight coefficients that was nearly half of a keyframe job's time).  Each node holds
-    what :meth:`CameraModel.undistorted_from_raw` gives for it.  Threads may share one
-    (a tile that two miss at once is computed twice, alike)."""
+    eight coefficients that was two fifths of a keyframe job's time).  Each node holds
+    what :meth:`CameraModel.undistorted_from_raw` gives for it.  It holds at most
+    ``step**2`` lattices over the frame (34 MB at 1600x1200 with step 8).  Threads may
+    share one (a tile that two miss at once is computed twice, alike)."""
 
     def __init__(self, camera: CameraModel, p: Array, step: int = 8, tile: int = 16):
         self.camera, self.p, self.step, self.tile = camera, p, step, tile
