@@ -74,10 +74,22 @@ def test_lattice_gives_each_node_its_undistorted_pixel(cam):
             np.testing.assert_array_equal(got, want)
         else:
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
-    # a second read of a place comes from the kept tiles
-    kept = len(lattice._tiles)
-    lattice.grid(-13, -5, 40, 30)
-    assert len(lattice._tiles) == kept
+    # a second read of a place comes from the kept tiles: the camera is not asked again
+    calls = []
+
+    class Counting:
+        def undistorted_from_raw(self, pts, p):
+            calls.append(len(pts))
+            return cam.undistorted_from_raw(pts, p)
+
+    fresh = RawLattice(cam, p, step=8, tile=16)
+    fresh.camera = Counting()
+    first = fresh.grid(-13, -5, 40, 30)
+    assert calls  # computed once ...
+    asked = len(calls)
+    np.testing.assert_array_equal(fresh.grid(-13, -5, 40, 30), first)
+    np.testing.assert_array_equal(fresh.grid(-5, 3, 20, 10), first[1:11, 1:21])  # ... and read from the tiles
+    assert len(calls) == asked
 
 
 def test_fisheye_rays_beyond_the_model_range_are_nan():
