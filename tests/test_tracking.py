@@ -287,12 +287,12 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px
 
 
-@pytest.mark.parametrize(("texture", "bound"), [(_smooth_texture, 0.15), (_texture, 0.01)])
-def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
-    """A tracked frame whose points have drifted (0.4, 0.3 px one way and 0.3 px of noise)
-    gets its homography from those points aligned to the reference itself, in a corner of
-    the view where vignetting shades the picture: from 0.55 frame px off to within 0.08-
-    0.12 (smooth picture) and 0.005 (textured); without the high-pass 0.31 and 0.017."""
+def _drifted_view(texture, noise_seed: int = 1) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
+                                                        np.ndarray, np.ndarray, _State]:
+    """A tracker, the prepared ``texture(512)``, its ``frame_from_ref``, a frame of it in
+    a corner of the view where vignetting shades the picture (with sensor noise), the
+    true frame points of its tracked points, and a tracked state whose points have
+    drifted (0.4, 0.3 px one way and 0.3 px of noise)."""
     ref = texture(512)
     frame_from_ref = _slanted(0.5)
     frame_from_ref[:2, 2] = 80.0, 60.0
@@ -301,19 +301,59 @@ def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
     tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
     yy, xx = np.mgrid[0:720, 0:1280]
     vignette = 1 - 0.35 * ((xx - 640) ** 2 + (yy - 360) ** 2) / (640**2 + 360**2)
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(noise_seed)
     shaded = _render(ref, frame_from_ref, (1280, 720)) * vignette + rng.normal(0, 2.0, (720, 1280))
     gray = cv2.GaussianBlur(np.clip(shaded, 0, 255).astype(np.uint8), (0, 0), 0.5)
     ref_pts = np.array([[x, y] for x in range(30, 490, 30) for y in range(30, 490, 30)], np.float64)
     raw = apply(frame_from_ref, ref_pts) + [0.4, -0.3] + rng.normal(0, 0.3, ref_pts.shape)
     h = cv2.findHomography(raw, ref_pts)[0]
     state = _State(h=h, raw=raw.astype(np.float32).reshape(-1, 1, 2), ref=ref_pts)
+    return tracker, prepared, frame_from_ref, gray, raw, state
+
+
+def _off_px(state: _State, frame_from_ref: np.ndarray) -> float:
+    """Largest distance (frame px) of four points of the picture from their true place."""
     q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
-    before = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1).max() * 0.5
+    return float(np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1).max() * 0.5)
+
+
+@pytest.mark.parametrize(("texture", "bound"), [(_smooth_texture, 0.15), (_texture, 0.01)])
+def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
+    """A tracked frame whose points have drifted gets its homography from those points
+    aligned to the reference itself: from 0.55 frame px off to within 0.08-0.12 (smooth
+    picture) and 0.005 (textured); without the high-pass 0.31 and 0.017."""
+    tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture)
+    before = _off_px(state, frame_from_ref)
     tracker._snap(prepared, state, gray)
-    after = np.linalg.norm(apply(state.h, apply(frame_from_ref, q)) - q, axis=1).max() * 0.5
-    assert before > 0.4 and after < bound  # frame px
+    assert before > 0.4 and _off_px(state, frame_from_ref) < bound  # frame px
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)  # followed on as they were
+
+
+@pytest.mark.parametrize("noise_seed", [1, 2, 3])
+@pytest.mark.parametrize(("texture", "bound"), [(_smooth_texture, 0.09), (_texture, 0.06)])
+def test_tracked_homography_is_aligned_densely(texture, bound, noise_seed):
+    """The same frame aligned densely from the tracked homography, the vignetting's
+    shading divided out: the smooth picture 0.06-0.07 frame px off where its corners leave
+    0.08-0.12 (and 0.23-0.26 without dividing the shading out); the textured one 0.01-0.04,
+    where its many corners do better (0.005). The tracked points are followed on as they
+    were."""
+    tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture, noise_seed)
+    assert tracker._snap_dense(prepared, state, gray)
+    assert _off_px(state, frame_from_ref) < bound
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
+
+
+def test_dense_alignment_of_a_tracked_frame_fails_where_someone_is_in_front():
+    """Where a third of the picture is hidden the warped reference does not correlate
+    with the frame well enough: the tracked homography is left for the corner snap."""
+    tracker, prepared, frame_from_ref, gray, _, state = _drifted_view(_smooth_texture)
+    hidden = gray.copy()
+    corners = apply(frame_from_ref, np.array([[0.0, 0.0], [511.0, 511.0]]))
+    (x0, y0), (x1, y1) = corners.astype(int)
+    hidden[y0:y1, x0:x0 + (x1 - x0) // 3] = _texture(720)[y0:y1, x0:x0 + (x1 - x0) // 3]
+    h = state.h.copy()
+    assert not tracker._snap_dense(prepared, state, hidden)
+    np.testing.assert_array_equal(state.h, h)
 
 
 def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch):
@@ -341,22 +381,26 @@ def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypa
     assert state.since_anchor == 0 and state.origin_gray is gray
 
 
-@pytest.mark.parametrize("snap", [True, False])
-def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snap):
-    config = TrackerConfig(snap=snap)
+@pytest.mark.parametrize(("snap", "dense", "dense_works", "calls"), [
+    (True, True, True, ["dense"]), (True, True, False, ["dense", "corners"]),
+    (True, False, True, ["corners"]), (False, True, True, [])])
+def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snap, dense, dense_works, calls):
+    """A tracked frame is aligned densely, or by its corners where that fails or is off."""
+    config = TrackerConfig(snap=snap, snap_dense=dense)
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("tex", _texture(512)), config)
     tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared], config)
     gray = _render(_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
     tracker.gate = MotionGate(1280, 720)
     tracker.gate.update(gray)
-    snapped: list[int] = []
-    monkeypatch.setattr(tracker, "_snap", lambda *a: snapped.append(1))
+    snapped: list[str] = []
+    monkeypatch.setattr(tracker, "_snap", lambda *a: snapped.append("corners"))
+    monkeypatch.setattr(tracker, "_snap_dense", lambda *a: snapped.append("dense") or dense_works)
     state = _State(h=np.linalg.inv(FOLLOWED_FRAME_FROM_REF))
     tracker._seed(prepared, state, gray)
     state.origin, state.origin_gray = state.raw.copy(), gray
     status, _ = tracker._step(prepared, state, gray, gray, _Searches(tracker, gray, None))
-    assert status == TRACKED and len(snapped) == int(snap)
+    assert status == TRACKED and snapped == calls
 
 
 @pytest.mark.parametrize("points, min_kept, status", [(16, 12, TRACKED), (16, 24, LOST), (8, 12, LOST)])

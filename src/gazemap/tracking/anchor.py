@@ -173,6 +173,13 @@ def _highpass(img: NDArray[np.uint8], sigma: float) -> NDArray[np.uint8]:
     return cv2.addWeighted(img, 1.0, cv2.GaussianBlur(img, (0, 0), sigma), -1.0, 128)
 
 
+def _flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:
+    """``img`` over its Gaussian blur of ``sigma`` px: the shading of a lens's vignetting
+    (a gain that changes slowly across the view) divided out."""
+    f = img.astype(np.float32)
+    return f / np.maximum(cv2.GaussianBlur(f, (0, 0), sigma), 1.0)
+
+
 def _ref_coords(mx: NDArray[np.float32], my: NDArray[np.float32],
                 pts: NDArray[np.floating]) -> NDArray[np.float32]:
     """Reference coordinates at crop points ``pts`` (N, 2) from the per-pixel maps."""
@@ -560,7 +567,7 @@ class AnchorTracker:
                 return REGISTERED, est.inliers
         if s.h is None:
             return LOST, 0
-        if cfg.snap and tracked:
+        if cfg.snap and tracked and not (cfg.snap_dense and self._snap_dense(ref, s, gray)):
             self._snap(ref, s, gray)
         return TRACKED, tracked
 
@@ -1093,6 +1100,29 @@ class AnchorTracker:
         if est:
             s.h = est.h
 
+    def _snap_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> bool:
+        """Align the reference densely (ECC) from where tracking put it, both images
+        divided by their blur of ``snap_dense_flatten_px`` (vignetting's shading out), and
+        take the homography of that alignment (the tracked points are followed on as
+        before); False where it fails."""
+        assert s.h is not None
+        view = self._warp_reference(ref, s.h, gray)
+        if view is None:
+            return False
+        (x0, y0), crop, warped, inside, mx, my = view
+        # the frame fills the warped image around the picture, so that the blur divided
+        # out near its outline is the frame's there too
+        filled = np.where(inside > 0, _match_levels(warped, crop, inside > 0), crop)
+        sigma = self.cfg.snap_dense_flatten_px
+        pairs = self._ecc_pairs(_flattened(filled, sigma), _flattened(crop, sigma), inside, mx, my,
+                                x0, y0, self.cfg.snap_dense_iterations)
+        if pairs is None:
+            return False
+        est, _ = self._fit(ref, *pairs, self.cfg.min_inliers)
+        if est:
+            s.h = est.h
+        return bool(est)
+
     def _fit(self, ref: PreparedReference, frame_raw: Array, ref_xy: Array,
              least: int) -> tuple[Estimate, NDArray[np.intp]]:
         """The validated homography of correspondences (raw frame pixels, reference pixels)
@@ -1174,14 +1204,24 @@ class AnchorTracker:
         """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the warped reference to the
         frame crop, using every pixel's intensity: for smeared frames (corners and blobs are
         gone, intensities remain) and where corners slide along edges."""
+        pairs = self._ecc_pairs(warped, crop, inside, mx, my, x0, y0)
+        return pairs is not None and self._adopt(ref, s, *pairs)
+
+    def _ecc_pairs(self, warped: NDArray[np.uint8] | NDArray[np.float32],
+                   crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
+                   mx: NDArray[np.float32], my: NDArray[np.float32], x0: int,
+                   y0: int, iterations: int = 60) -> tuple[Array, Array] | None:
+        """ECC's alignment of the warped reference to the frame crop as correspondences
+        (raw frame pixels, reference pixels) on a 12 x 12 grid of it; None where it fails
+        or correlates below ``blur_min_correlation``."""
         warp = np.eye(3, dtype=np.float32)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-5)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
         try:
             cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, inside, 5)
         except cv2.error:
-            return False
+            return None
         if cc < self.cfg.blur_min_correlation:
-            return False
+            return None
         hh, ww = warped.shape
         # on whole crop pixels, where the maps give each point's reference coordinates
         gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12).round().astype(int),
@@ -1189,10 +1229,9 @@ class AnchorTracker:
         keep = inside[gy, gx].ravel() > 0
         cx, cy = gx.ravel()[keep], gy.ravel()[keep]
         if len(cx) < self.cfg.min_inliers:
-            return False
+            return None
         frame_xy = apply(warp.astype(np.float64), np.column_stack([cx, cy])) + [x0, y0]
-        ref_xy = np.column_stack([mx[cy, cx], my[cy, cx]])
-        return self._adopt(ref, s, frame_xy, ref_xy)
+        return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
     def _ref_maps(self, h: Array, x0: int, y0: int, x1: int,
                   y1: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:

@@ -165,6 +165,20 @@ class TrackerConfig:
     0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
     On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
     0.056 %, walk p95 0.41 -> 0.47 %)."""
+    snap_dense: bool = True
+    """Align each tracked frame densely (ECC, every pixel's intensity) from where its
+    tracked points put the reference, before the corner snap, which is the fallback where
+    the dense alignment fails (:meth:`AnchorTracker._snap_dense`; session 23, BENCHMARKS.md
+    run AH).  A smooth or dark picture is pinned down by every pixel better than by its
+    few corners, as at the registrations' polish.  Off in keyframe mode with
+    ``MapConfig.keyframe_polish``."""
+    snap_dense_iterations: int = 10
+    """Most ECC iterations of that alignment (count): it starts within a pixel, and 2, 5,
+    10 or 60 left the walk's retina alike."""
+    snap_dense_flatten_px: float = 32.0
+    """Both images are divided by their Gaussian blur of this sigma first (px), so that the
+    lens's vignetting, which shades a picture near the view's edge, does not pull the
+    alignment (a test's smooth picture 0.23-0.26 frame px off without, 0.06-0.07 with)."""
     snap_highpass_px: float = 4.0
     """Sigma of the Gaussian taken from both images before that alignment, so that shading
     across a picture does not pull its points (px); without it the fast scene's p95 rose

@@ -43,9 +43,9 @@ def density(xy: Array, weights: Array, size: tuple[int, int], sigma: float) -> A
     weights = np.asarray(weights, np.float64).ravel()
     px = np.round(np.where(np.isfinite(xy), xy, -1.0))
     ok = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
-    px = px.astype(np.int64)
+    ix = px[ok].astype(np.int64)
     grid = np.zeros((h, w), np.float64)
-    np.add.at(grid, (px[ok, 1], px[ok, 0]), weights[ok])
+    np.add.at(grid, (ix[:, 1], ix[:, 0]), weights[ok])
     k = int(2 * np.ceil(3 * sigma) + 1)
     return cv2.GaussianBlur(grid, (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
 
