@@ -161,7 +161,8 @@ class TrackerConfig:
     and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
     snap: bool = True
     """Re-estimate each tracked frame's homography from its points aligned to the warped
-    reference (:meth:`AnchorTracker._snap`): walk median 0.053 -> 0.039 %, p95 0.42 ->
+    reference (:meth:`AnchorTracker._snap`; since session 23 where ``snap_dense`` is off
+    or fails): walk median 0.053 -> 0.039 %, p95 0.42 ->
     0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
     On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
     0.056 %, walk p95 0.41 -> 0.47 %)."""
@@ -174,7 +175,7 @@ class TrackerConfig:
     ``MapConfig.keyframe_polish``."""
     snap_dense_iterations: int = 10
     """Most ECC iterations of that alignment (count): it starts within a pixel, and 2, 5,
-    10 or 60 left the walk's retina alike."""
+    10 or 60 left the walk's retina alike (measured unflattened)."""
     snap_dense_flatten_px: float = 32.0
     """Both images are divided by their Gaussian blur of this sigma first (px), so that the
     lens's vignetting, which shades a picture near the view's edge, does not pull the
