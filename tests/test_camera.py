@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazemap.camera import THESIS_CAMERA, CameraModel, RawLattice, load_camera
+from gazemap.camera import THESIS_CAMERA, CameraModel, RawLattice, _solve_monotone, load_camera
 from gazemap.errors import FormatError, MissingFileError
 
 NEON = CameraModel("pinhole", 1600, 1200,
@@ -98,6 +98,22 @@ def test_fisheye_rays_beyond_the_model_range_are_nan():
     outside = np.array([[np.sin(theta_max + 0.05), 0, np.cos(theta_max + 0.05)]])
     assert np.isfinite(THESIS_CAMERA.raw_from_rays(inside)).all()
     assert np.isnan(THESIS_CAMERA.raw_from_rays(outside)).all()
+
+
+@pytest.mark.parametrize("coeffs", [THESIS_CAMERA.dist_coeffs, [0.02, -0.01, 0.004, -0.001]])
+def test_fisheye_angles_from_the_table_are_the_safeguarded_solve(coeffs):
+    """The angle of each distorted radius, from the table and two Newton steps, is what
+    the safeguarded solve gives (to 1e-12 rad) over the whole range, and NaN beyond it
+    (NaN in, NaN out)."""
+    cam = CameraModel("fisheye", 1280, 720, THESIS_CAMERA.camera_matrix, coeffs)
+    theta_max = cam._fisheye_theta_max()
+    end = cam._theta_d(np.array([theta_max]))[0][0]
+    theta_d = np.concatenate([np.linspace(0.0, 1.2 * end, 20001), [end, end + 1e-6, np.nan]])
+    solved = _solve_monotone(cam._theta_d, theta_d, theta_max)
+    ours = cam._fisheye_theta(theta_d)
+    assert np.array_equal(np.isnan(ours), np.isnan(solved))
+    assert np.isnan(ours[-2:]).all() and np.isfinite(ours[theta_d <= end]).all()
+    assert np.abs(ours - solved)[np.isfinite(solved)].max() < 1e-12
 
 
 fisheye_coeffs = st.tuples(*[st.floats(-0.05, 0.05)] * 4)

@@ -188,6 +188,12 @@ def _ref_coords(mx: NDArray[np.float32], my: NDArray[np.float32],
                             cv2.remap(my, x, y, cv2.INTER_LINEAR).ravel()])
 
 
+# the reference warped into a frame (AnchorTracker._warp_reference): the crop's origin
+# (x0, y0), the crop, the warped image, the mask of the reference, its coordinates (x, y)
+_View = tuple[tuple[int, int], NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8],
+              NDArray[np.float32], NDArray[np.float32]]
+
+
 class MotionGate:
     """How far the view has moved (median sparse flow at quarter resolution, summed) and
     how sharp the frame is (variance of the Laplacian), to tell when a search is worth
@@ -567,8 +573,12 @@ class AnchorTracker:
                 return REGISTERED, est.inliers
         if s.h is None:
             return LOST, 0
-        if cfg.snap and tracked and not (cfg.snap_dense and self._snap_dense(ref, s, gray)):
-            self._snap(ref, s, gray)
+        if cfg.snap and tracked:
+            # one view of the reference for both alignments: where the dense one fails,
+            # the tracked homography (and so the view) is as it was
+            view = self._warp_reference(ref, s.h, gray)
+            if view is not None and not (cfg.snap_dense and self._snap_dense(ref, s, gray, view)):
+                self._snap(ref, s, gray, view)
         return TRACKED, tracked
 
     def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: Array | None,
@@ -1017,9 +1027,8 @@ class AnchorTracker:
         self._seed_confirmed(ref, s, gray)
         return True
 
-    def _warp_reference(self, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> tuple[
-            tuple[int, int], NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8],
-            NDArray[np.float32], NDArray[np.float32]] | None:
+    def _warp_reference(self, ref: PreparedReference, h: Array,
+                        gray: NDArray[np.uint8]) -> _View | None:
         """The reference warped into the frame by ``h``, over the crop of ``gray`` around
         its outline: the crop's origin (x0, y0), the crop, the warped image, the mask of
         where it holds the reference, and the reference coordinates of every crop pixel
@@ -1073,7 +1082,8 @@ class AnchorTracker:
         if flow is not None:
             self._keep(s, flow.held)
 
-    def _snap(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+    def _snap(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+              view: _View | None = None) -> None:
         """Re-estimate a tracked frame's homography from its tracked points aligned to the
         reference itself, warped into the frame by the tracked homography (one Lucas-Kanade
         level, both images high-passed so that shading across the picture does not pull
@@ -1082,10 +1092,11 @@ class AnchorTracker:
         before.  Anchored on the reference in every frame, not only at registrations:
         walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
         the width.  Frames filled in backwards (:meth:`_backfill`, smeared by motion) are
-        not snapped."""
+        not snapped.  ``view``: the reference warped into the frame by ``s.h``
+        (:meth:`_warp_reference`), where already at hand."""
         cfg = self.cfg
         flow = self._flow_from_reference(ref, s, gray, levels=0, fill=True,
-                                         highpass=cfg.snap_highpass_px)
+                                         highpass=cfg.snap_highpass_px, view=view)
         if flow is None:
             return
         hh, ww = flow.inside.shape
@@ -1100,13 +1111,16 @@ class AnchorTracker:
         if est:
             s.h = est.h
 
-    def _snap_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> bool:
+    def _snap_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
+                    view: _View | None = None) -> bool:
         """Align the reference densely (ECC) from where tracking put it, both images
         divided by their blur of ``snap_dense_flatten_px`` (vignetting's shading out), and
         take the homography of that alignment (the tracked points are followed on as
-        before); False where it fails."""
+        before); False where it fails, ``s.h`` then as it was.  ``view`` as for
+        :meth:`_snap`."""
         assert s.h is not None
-        view = self._warp_reference(ref, s.h, gray)
+        if view is None:
+            view = self._warp_reference(ref, s.h, gray)
         if view is None:
             return False
         (x0, y0), crop, warped, inside, mx, my = view
@@ -1135,13 +1149,18 @@ class AnchorTracker:
         return est, np.nonzero(fin)[0][inl]
 
     def _flow_from_reference(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                             levels: int, fill: bool = False, highpass: float = 0.0) -> _Flow | None:
+                             levels: int, fill: bool = False, highpass: float = 0.0,
+                             view: _View | None = None) -> _Flow | None:
         """Lucas-Kanade from the reference, warped into the frame by ``s.h``, to the frame,
         starting at the tracked points where they are (``levels`` pyramid levels); with
         ``fill`` the frame fills the warped image outside the picture, with ``highpass``
-        (px) both lose their shading (a Gaussian of that sigma subtracted)."""
+        (px) both lose their shading (a Gaussian of that sigma subtracted); ``view`` as
+        for :meth:`_snap`."""
         assert s.h is not None
-        view = self._warp_reference(ref, s.h, gray) if len(s.raw) else None
+        if not len(s.raw):
+            return None
+        if view is None:
+            view = self._warp_reference(ref, s.h, gray)
         if view is None:
             return None
         (x0, y0), crop, warped, inside, mx, my = view
