@@ -5,6 +5,7 @@ import subprocess
 import sys
 import threading
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -314,14 +315,21 @@ def _chunked(workers: int):
 def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_path):
     """90 frames in chunks of 20, computed by three threads, each decoding its own runs
     of chunks: the same results as one thread computing them in order; all are cached.
-    Progress counts each frame once as it is done, whichever thread did it."""
+    Progress counts each frame once as it is done, whichever thread did it.  OpenCV runs
+    one thread of its own meanwhile, and as many as before after."""
     rec, refs = open_recording(small), _refs(small)
     one = map_recording(rec, refs, config=_chunked(1))
     calls: list[tuple[int, int, str]] = []
-    many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path,
-                         progress=lambda done, total: calls.append((done, total,
-                                                                    threading.current_thread().name)))
+    opencv: set[int] = set()
+
+    def progress(done: int, total: int) -> None:
+        calls.append((done, total, threading.current_thread().name))
+        opencv.add(cv2.getNumThreads())
+
+    before = cv2.getNumThreads()
+    many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path, progress=progress)
     assert many.run["workers"] == 3 and len({t for *_, t in calls if t.startswith("gazemap")}) >= 2
+    assert opencv == {1} and cv2.getNumThreads() == before
     assert [(d, t) for d, t, _ in calls] == [(d, 90) for d in range(1, 91)]
     pd.testing.assert_frame_equal(one.gaze, many.gaze)
     for r in refs:
@@ -332,6 +340,25 @@ def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_pat
                           progress=lambda done, total: calls.append((done, total, "")))
     assert again.run["chunks_from_cache"] == 5 and calls == [(90, 90, "")]
     pd.testing.assert_frame_equal(one.gaze, again.gaze)
+
+
+def test_jobs_that_overlap_hold_opencv_to_one_thread_together():
+    """The last job out puts back OpenCV's thread count from before the first came in,
+    also when it ends with an error."""
+    from gazemap.mapping.engine import _opencv_threads
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(3)
+    try:
+        first = _opencv_threads(1)
+        first.__enter__()
+        with pytest.raises(RuntimeError, match="a failed job"), _opencv_threads(1):
+            first.__exit__(None, None, None)  # the first job ends while the second runs
+            assert cv2.getNumThreads() == 1
+            raise RuntimeError("a failed job")
+        assert cv2.getNumThreads() == 3
+    finally:
+        cv2.setNumThreads(before)
 
 
 def test_an_error_in_one_thread_stops_the_others_and_is_raised(small, tmp_path, monkeypatch):

@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -263,13 +264,15 @@ class _Job:
 
     def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
         """Compute ``runs`` in a pool of threads (OpenCV and the decoder release Python's
-        lock); the first error stops the others at their next frame and is raised.  BLAS
-        runs one thread meanwhile: the threads are the parallelism, and BLAS's own threads
-        waiting for work took the cores from them (the whole-frame ORB match is a matrix
-        product, :func:`~gazemap.tracking.features.two_nearest`)."""
-        with threadpool_limits(1, user_api="blas"), \
+        lock); the first error stops the others at their next frame and is raised.  BLAS,
+        OpenCV and each thread's decoder run one thread meanwhile: the threads are the
+        parallelism, and the libraries' own threads waiting for work took the cores from
+        them (BLAS: the whole-frame ORB match is a matrix product,
+        :func:`~gazemap.tracking.features.two_nearest`; holding OpenCV and the decoders
+        saved 1-7 % of the one-reference job's CPU time, BENCHMARKS.md run AI)."""
+        with threadpool_limits(1, user_api="blas"), _opencv_threads(1), \
                 ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
-            futures = [pool.submit(self._compute_run, run, chunks) for run in runs]
+            futures = [pool.submit(self._compute_run, run, chunks, 1) for run in runs]
             try:
                 for future in as_completed(futures):
                     future.result()
@@ -278,12 +281,14 @@ class _Job:
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
 
-    def _compute_run(self, run: list[int], chunks: dict[int, dict[str, Any]]) -> None:
+    def _compute_run(self, run: list[int], chunks: dict[int, dict[str, Any]],
+                     decoder_threads: int = 0) -> None:
         """Compute the chunks of ``run`` (consecutive numbers) and cache them, decoding the
-        video once straight through: the frames a chunk looked ahead at start the next."""
+        video once straight through (``decoder_threads``: 0 lets FFmpeg choose): the
+        frames a chunk looked ahead at start the next."""
         ahead, n_frames = self.cfg.tracker.chunk_lookahead, self.rec.frame_count
         t = time.perf_counter()
-        with VideoReader(self.rec.video_path) as reader:
+        with VideoReader(self.rec.video_path, threads=decoder_threads) as reader:
             gen = self._timed(reader.frames(self._span(run[0])[0], n_frames))
             kept: list[tuple[int, NDArray[np.uint8]]] = []
             for c in run:
@@ -420,6 +425,29 @@ def _latest(scores: list[tuple[NDArray[np.intp], Array]]) -> tuple[NDArray[np.in
     val = np.concatenate([s[1] for s in scores])
     last = len(idx) - 1 - np.unique(idx[::-1], return_index=True)[1]
     return idx[last], val[last]
+
+
+_OPENCV_LOCK = threading.Lock()
+_OPENCV_HOLDS: list[int] = []  # OpenCV's thread count before the first hold still held
+
+
+@contextmanager
+def _opencv_threads(n: int) -> Iterator[None]:
+    """OpenCV's own threads held to ``n`` meanwhile.  The setting is the process's: jobs
+    that overlap (the web app's) hold it together, and the last one out puts back what
+    was there before the first."""
+    with _OPENCV_LOCK:
+        if not _OPENCV_HOLDS:
+            _OPENCV_HOLDS.append(cv2.getNumThreads())
+        _OPENCV_HOLDS.append(n)
+        cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        with _OPENCV_LOCK:
+            _OPENCV_HOLDS.pop()
+            if len(_OPENCV_HOLDS) == 1:
+                cv2.setNumThreads(_OPENCV_HOLDS.pop())
 
 
 def _runs(chunks: list[int], pieces: int) -> list[list[int]]:
