@@ -13,6 +13,10 @@ against the truth, then times the whole job (decode, track, map, write) with one
 reference for gazemap and the peer on the calm clip, in turn, ``--repeats`` times, and
 reports the medians and their ratio.  ``--floor`` adds a mapping whose every frame has
 its true homography (``bench/floor.py``): the error and drift that frames alone leave.
+``--against SRC`` (with the speed run) also times, in each turn, the same whole job by
+this tree's gazemap and by the one in the source folder ``SRC`` (another checkout's
+``src``), each in a fresh process, and prints both trees' frames/s and CPU seconds:
+two versions of the code compared on the same machine at the same time.
 Prints Markdown tables.
 """
 
@@ -23,6 +27,7 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -128,24 +133,70 @@ def _table(rows: list[dict], what: str) -> None:
               + f" | {r['fps']:.1f} |")
 
 
-def speed(out: Path, seed: int, repeats: int = 3) -> tuple[list[float], list[float]]:
-    """Whole job with one reference: gazemap (map + write) and the naive peer, timed in
-    turn ``repeats`` times (this shared machine's speed drifts within minutes)."""
+# the whole job of _speed_clip's clip and reference, timed in a fresh process: frames/s, CPU s
+_JOB = """
+import sys, tempfile, time
+from pathlib import Path
+from gazemap import open_recording
+from gazemap.mapping import map_recording, write_result
+from gazemap.references import load_reference
+path, ref = Path(sys.argv[1]), load_reference(sys.argv[2])
+with tempfile.TemporaryDirectory() as tmp:
+    t, c = time.perf_counter(), time.process_time()
+    write_result(map_recording(open_recording(path), [ref]), Path(tmp) / "o")
+    print(open_recording(path).frame_count / (time.perf_counter() - t), time.process_time() - c)
+"""
+
+
+def _speed_clip(out: Path, seed: int) -> tuple[Path, Path]:
+    """The calm clip and the reference of its first dwell."""
     path = _recording(out, "calm", seed)
+    first = json.loads((path / "truth" / "scene.json").read_text())["dwells"][0]["target"]
+    return path, path / "references" / f"{first}.png"
+
+
+def _job_from(src: Path, path: Path, ref: Path) -> tuple[float, float]:
+    """frames/s and CPU seconds of the whole job by the gazemap in the folder ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    done = subprocess.run([sys.executable, "-c", _JOB, str(path), str(ref)], env=env,
+                          capture_output=True, text=True, check=True)
+    fps, cpu = done.stdout.split()[-2:]
+    return float(fps), float(cpu)
+
+
+def speed(out: Path, seed: int, repeats: int = 3, against: Path | None = None
+          ) -> tuple[list[float], list[float], dict[str, list[tuple[float, float]]]]:
+    """Whole job with one reference: gazemap (map + write) and the naive peer, timed in
+    turn ``repeats`` times (this shared machine's speed drifts within minutes); with
+    ``against``, also this tree's and that source folder's gazemap in fresh processes."""
+    path, ref_path = _speed_clip(out, seed)
     rec = open_recording(path)
-    truth = json.loads((path / "truth" / "scene.json").read_text())
-    first = truth["dwells"][0]["target"]
-    ref = load_reference(path / "references" / f"{first}.png")
+    ref = load_reference(ref_path)
     ours, peer = [], []
+    trees = {} if against is None else {"this tree": Path(__file__).resolve().parents[1] / "src",
+                                        str(against): against}
+    fresh: dict[str, list[tuple[float, float]]] = {name: [] for name in trees}
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             write_result(map_recording(open_recording(path), [ref]), Path(tmp) / "o")
             ours.append(rec.frame_count / (time.perf_counter() - t))
+        for name, src in trees.items():
+            fresh[name].append(_job_from(src, path, ref_path))
         t = time.perf_counter()
         naive_map(rec, [ref])
         peer.append(rec.frame_count / (time.perf_counter() - t))
-    return ours, peer
+    return ours, peer, fresh
+
+
+def _fresh_line(fresh: dict[str, list[tuple[float, float]]]) -> str:
+    parts = []
+    for name, turns in fresh.items():
+        fps, cpu = zip(*turns, strict=True)
+        parts.append(f"{name} {statistics.median(fps):.1f} frames/s, CPU {statistics.median(cpu):.2f} s "
+                     f"(turns: {', '.join(f'{f:.1f}' for f in fps)} frames/s; "
+                     f"{', '.join(f'{c:.2f}' for c in cpu)} s)")
+    return "In turn, each in a fresh process, medians: " + "; ".join(parts)
 
 
 def _speed_line(ours: list[float], peer: list[float]) -> str:
@@ -172,10 +223,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="turns of the speed run (median reported)")
     ap.add_argument("--floor", action="store_true",
                     help="also map with every frame's true homography (bench/floor.py): what frames allow")
+    ap.add_argument("--against", type=Path, metavar="SRC",
+                    help="also time the whole job by this tree and by the gazemap in SRC, in turn")
     args = ap.parse_args()
     if args.speed_only:
         print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
-        print(_speed_line(*speed(args.out, args.seed, args.repeats)))
+        _print_speed(args)
         return
     rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive,
                                                    args.floor)
@@ -190,7 +243,15 @@ def main() -> None:
         _table(kf_rows, "ROIs")
     if args.keyframe_only or args.no_speed:
         return
-    print("\n" + _speed_line(*speed(args.out, args.seed, args.repeats)))
+    print()
+    _print_speed(args)
+
+
+def _print_speed(args: argparse.Namespace) -> None:
+    ours, peer, fresh = speed(args.out, args.seed, args.repeats, args.against)
+    print(_speed_line(ours, peer))
+    if fresh:
+        print(_fresh_line(fresh))
 
 
 if __name__ == "__main__":
