@@ -262,7 +262,7 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
 
     aligned_at: list[int] = []
     snapped_at: list[int] = []
-    align, snap = tracker._align_in_place, tracker._snap
+    align, snap = tracker._align_in_place, tracker._snap_tracked
 
     def spy(prepared_ref, state, gray, **kw):
         aligned_at.append(next(i for i, f in frames if f is gray))
@@ -273,12 +273,12 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         return snap(prepared_ref, state, gray)
 
     monkeypatch.setattr(tracker, "_align_in_place", spy)
-    monkeypatch.setattr(tracker, "_snap", snap_spy)
+    monkeypatch.setattr(tracker, "_snap_tracked", snap_spy)
     followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), reading()))
     assert [f[0] for f in followed] == list(range(1, 14))
     interval = TrackerConfig().anchor_interval
     assert aligned_at == [interval, 14]
-    assert snapped_at == [i for i in range(1, 14) if i != interval]  # every tracked frame
+    assert snapped_at == [i for i in range(1, 14) if i != interval]  # every tracked frame, as in a chunk
     assert read == list(range(15))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     for (_, gray, h, count), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):

@@ -270,8 +270,8 @@ class CameraModel:
         """The angle theta of each distorted radius ``theta_d`` (NaN beyond the model's
         range): two Newton steps from a table of the model (1e-7 rad off or less), settled
         to rounding; where they do not settle (beyond the range, or next to its end, where
-        theta_d stops rising) the safeguarded solve.  A third of its cost on the few
-        hundred points a frame's tracking undistorts at a time."""
+        theta_d stops rising) the safeguarded solve.  A quarter to a third of that solve's
+        cost on the few hundred points that tracking undistorts at a time."""
         table_d, table = _theta_table(tuple(self.dist_coeffs.tolist()))
         x = np.interp(theta_d, table_d, table)
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -428,7 +428,8 @@ def _latest(scores: list[tuple[NDArray[np.intp], Array]]) -> tuple[NDArray[np.in
 
 
 _OPENCV_LOCK = threading.Lock()
-_OPENCV_HOLDS: list[int] = []  # OpenCV's thread count before the first hold still held
+# while jobs hold OpenCV's threads: the count from before the first, then one entry a hold
+_OPENCV_HOLDS: list[int] = []
 
 
 @contextmanager

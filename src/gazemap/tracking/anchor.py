@@ -525,7 +525,7 @@ class AnchorTracker:
             elif weak:
                 break
             elif cfg.snap:
-                self._snap(ref, s, gray)
+                self._snap_tracked(ref, s, gray)
             assert s.h is not None
             yield index, gray, s.h.copy(), count
             prev = gray
@@ -574,12 +574,18 @@ class AnchorTracker:
         if s.h is None:
             return LOST, 0
         if cfg.snap and tracked:
-            # one view of the reference for both alignments: where the dense one fails,
-            # the tracked homography (and so the view) is as it was
-            view = self._warp_reference(ref, s.h, gray)
-            if view is not None and not (cfg.snap_dense and self._snap_dense(ref, s, gray, view)):
-                self._snap(ref, s, gray, view)
+            self._snap_tracked(ref, s, gray)
         return TRACKED, tracked
+
+    def _snap_tracked(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8]) -> None:
+        """Align a tracked frame to the reference itself: densely where that holds
+        (:meth:`_snap_dense`, with ``snap_dense``), else by its tracked points
+        (:meth:`_snap`); both from one view of the reference warped in by the tracked
+        homography, which a failed dense alignment leaves as it was."""
+        assert s.h is not None
+        view = self._warp_reference(ref, s.h, gray)
+        if view is not None and not (self.cfg.snap_dense and self._snap_dense(ref, s, gray, view)):
+            self._snap(ref, s, gray, view)
 
     def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: Array | None,
                last: Array, motion: Array) -> bool:
