@@ -326,10 +326,16 @@ def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_pat
         calls.append((done, total, threading.current_thread().name))
         opencv.add(cv2.getNumThreads())
 
-    before = cv2.getNumThreads()
-    many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path, progress=progress)
+    default = cv2.getNumThreads()
+    cv2.setNumThreads(3)  # not 1, whatever the machine
+    try:
+        before = cv2.getNumThreads()
+        many = map_recording(rec, refs, config=_chunked(3), cache_dir=tmp_path, progress=progress)
+        after = cv2.getNumThreads()
+    finally:
+        cv2.setNumThreads(default)
     assert many.run["workers"] == 3 and len({t for *_, t in calls if t.startswith("gazemap")}) >= 2
-    assert opencv == {1} and cv2.getNumThreads() == before
+    assert opencv == {1} and after == before
     assert [(d, t) for d, t, _ in calls] == [(d, 90) for d in range(1, 91)]
     pd.testing.assert_frame_equal(one.gaze, many.gaze)
     for r in refs:

@@ -324,7 +324,7 @@ def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
     picture) and 0.005 (textured); without the high-pass 0.31 and 0.017."""
     tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture)
     before = _off_px(state, frame_from_ref)
-    tracker._snap(prepared, state, gray)
+    tracker._snap(prepared, state, gray, tracker._warp_reference(prepared, state.h, gray))
     assert before > 0.4 and _off_px(state, frame_from_ref) < bound  # frame px
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)  # followed on as they were
 
@@ -338,7 +338,7 @@ def test_tracked_homography_is_aligned_densely(texture, bound, noise_seed):
     where its many corners do better (0.005). The tracked points are followed on as they
     were."""
     tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture, noise_seed)
-    assert tracker._snap_dense(prepared, state, gray)
+    assert tracker._snap_dense(prepared, state, tracker._warp_reference(prepared, state.h, gray))
     assert _off_px(state, frame_from_ref) < bound
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
 
@@ -352,7 +352,7 @@ def test_dense_alignment_of_a_tracked_frame_fails_where_someone_is_in_front():
     (x0, y0), (x1, y1) = corners.astype(int)
     hidden[y0:y1, x0:x0 + (x1 - x0) // 3] = _texture(720)[y0:y1, x0:x0 + (x1 - x0) // 3]
     h = state.h.copy()
-    assert not tracker._snap_dense(prepared, state, hidden)
+    assert not tracker._snap_dense(prepared, state, tracker._warp_reference(prepared, state.h, hidden))
     np.testing.assert_array_equal(state.h, h)
 
 

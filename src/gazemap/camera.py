@@ -247,11 +247,7 @@ class CameraModel:
         return np.column_stack([u, v])
 
     def _theta_d(self, theta: Array) -> tuple[Array, Array]:
-        k1, k2, k3, k4 = self.dist_coeffs
-        t2 = theta * theta
-        poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
-        dpoly = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-        return theta * poly, dpoly
+        return _fisheye_radius(theta, self.dist_coeffs)
 
     def _fisheye_project(self, rays: Array) -> Array:
         rxy = np.hypot(rays[:, 0], rays[:, 1])
@@ -374,12 +370,20 @@ def _r_max(coeffs: tuple[float, ...]) -> float:
     return float(r[falling[0]]) if falling.size else float("inf")
 
 
+def _fisheye_radius(theta: Array, coeffs: Any) -> tuple[Array, Array]:
+    """The fisheye model's distorted radius theta_d of each angle ``theta`` and its
+    derivative, with coefficients ``coeffs`` (k1..k4)."""
+    k1, k2, k3, k4 = coeffs
+    t2 = theta * theta
+    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+    dpoly = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+    return theta * poly, dpoly
+
+
 @lru_cache(maxsize=64)
 def _theta_max(coeffs: tuple[float, ...]) -> float:
-    k1, k2, k3, k4 = coeffs
     theta = np.linspace(0.0, np.pi, 20001)
-    t2 = theta * theta
-    dpoly = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+    _, dpoly = _fisheye_radius(theta, coeffs)
     bad = np.nonzero(dpoly <= 0)[0]
     return float(theta[bad[0] - 1]) if bad.size else float(np.pi)
 
@@ -387,10 +391,8 @@ def _theta_max(coeffs: tuple[float, ...]) -> float:
 @lru_cache(maxsize=64)
 def _theta_table(coeffs: tuple[float, ...]) -> tuple[Array, Array]:
     """theta_d(theta) of the fisheye model on 2049 angles over its range (rising)."""
-    k1, k2, k3, k4 = coeffs
     theta = np.linspace(0.0, _theta_max(coeffs), 2049)
-    t2 = theta * theta
-    return theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))), theta
+    return _fisheye_radius(theta, coeffs)[0], theta
 
 
 def _solve_monotone(func: Any, target: Array, upper: float) -> Array:

@@ -584,7 +584,7 @@ class AnchorTracker:
         homography, which a failed dense alignment leaves as it was."""
         assert s.h is not None
         view = self._warp_reference(ref, s.h, gray)
-        if view is not None and not (self.cfg.snap_dense and self._snap_dense(ref, s, gray, view)):
+        if view is not None and not (self.cfg.snap_dense and self._snap_dense(ref, s, view)):
             self._snap(ref, s, gray, view)
 
     def _coast(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], tracked: Array | None,
@@ -1088,8 +1088,7 @@ class AnchorTracker:
         if flow is not None:
             self._keep(s, flow.held)
 
-    def _snap(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-              view: _View | None = None) -> None:
+    def _snap(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8], view: _View) -> None:
         """Re-estimate a tracked frame's homography from its tracked points aligned to the
         reference itself, warped into the frame by the tracked homography (one Lucas-Kanade
         level, both images high-passed so that shading across the picture does not pull
@@ -1099,7 +1098,7 @@ class AnchorTracker:
         walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
         the width.  Frames filled in backwards (:meth:`_backfill`, smeared by motion) are
         not snapped.  ``view``: the reference warped into the frame by ``s.h``
-        (:meth:`_warp_reference`), where already at hand."""
+        (:meth:`_warp_reference`)."""
         cfg = self.cfg
         flow = self._flow_from_reference(ref, s, gray, levels=0, fill=True,
                                          highpass=cfg.snap_highpass_px, view=view)
@@ -1117,18 +1116,12 @@ class AnchorTracker:
         if est:
             s.h = est.h
 
-    def _snap_dense(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
-                    view: _View | None = None) -> bool:
+    def _snap_dense(self, ref: PreparedReference, s: _State, view: _View) -> bool:
         """Align the reference densely (ECC) from where tracking put it, both images
         divided by their blur of ``snap_dense_flatten_px`` (vignetting's shading out), and
         take the homography of that alignment (the tracked points are followed on as
         before); False where it fails, ``s.h`` then as it was.  ``view`` as for
         :meth:`_snap`."""
-        assert s.h is not None
-        if view is None:
-            view = self._warp_reference(ref, s.h, gray)
-        if view is None:
-            return False
         (x0, y0), crop, warped, inside, mx, my = view
         # the frame fills the warped image around the picture, so that the blur divided
         # out near its outline is the frame's there too
@@ -1160,8 +1153,8 @@ class AnchorTracker:
         """Lucas-Kanade from the reference, warped into the frame by ``s.h``, to the frame,
         starting at the tracked points where they are (``levels`` pyramid levels); with
         ``fill`` the frame fills the warped image outside the picture, with ``highpass``
-        (px) both lose their shading (a Gaussian of that sigma subtracted); ``view`` as
-        for :meth:`_snap`."""
+        (px) both lose their shading (a Gaussian of that sigma subtracted); ``view``: the
+        reference warped in by ``s.h``, where already at hand."""
         assert s.h is not None
         if not len(s.raw):
             return None
