@@ -47,7 +47,9 @@ from ..references import Reference
 from .blocks import agreeing, block_shifts
 from .config import TrackerConfig
 from .features import Features, OrbIndex, ReferenceIndex, bit_signs, detect, detect_orb
+from .flow import followed
 from .homography import Estimate, apply, estimate, plausible
+from .turn import turn_between
 
 __all__ = ["LOST", "REGISTERED", "TRACKED", "ChunkResult", "AnchorTracker", "prepare_reference"]
 
@@ -345,6 +347,9 @@ class AnchorTracker:
         # the chunk's last frames: undistorted gaze, and the view's motion into each (px)
         self.gaze_history: deque[Array | None] = deque(maxlen=config.backfill_frames + 1)
         self.view_motion: deque[Array] = deque(maxlen=config.backfill_frames + 1)
+        # the camera's turn from frame j + 1 into frame j of the chunk, by j: every
+        # reference followed back through those frames takes the same
+        self.turns: dict[int, Array | None] = {}
 
     # ------------------------------------------------------------------ public
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
@@ -367,6 +372,7 @@ class AnchorTracker:
         history: deque[NDArray[np.uint8]] = deque(maxlen=self.cfg.backfill_frames + 1)
         self.gaze_history.clear()
         self.view_motion.clear()
+        self.turns.clear()
         prev = None
         for index, frame in frames:
             k = index - start
@@ -419,8 +425,11 @@ class AnchorTracker:
             j = k - step
             if j < 0 or st[j] != LOST or not later:
                 break
+            before = back.saved()
             count = self._track(back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
-            if count < self.cfg.min_tracked:
+            turned = self._turned_back(ref, back, step, frames, later[0], j, before, count,
+                                       self.cfg.turn_min_motion)
+            if turned is None and count < self.cfg.min_tracked:
                 tracked = back.saved()
                 if self._realign(ref, back, frames[-step - 1], later, step):
                     count = len(back.raw)
@@ -430,13 +439,63 @@ class AnchorTracker:
                     count = len(back.raw)
                 elif count >= self.cfg.min_kept:  # partly hidden (a person in front): follow on
                     back.restore(tracked)
-                else:
-                    break
+                else:  # nothing else holds: the turn, in slower views too
+                    turned = self._turned_back(ref, back, step, frames, later[0], j, before, 0,
+                                               self.cfg.turn_fallback_motion) or False
+            if turned is False:
+                break
+            if turned:
+                count = len(back.raw)
             assert back.h is not None
             hs[j], st[j], inl[j] = back.h, TRACKED, count
             later.insert(0, back.h)
             filled.append(j)
         return filled
+
+    def _turned_back(self, ref: PreparedReference, back: _State, step: int,
+                     frames: list[NDArray[np.uint8]], h_next: Array, j: int,
+                     before: tuple[Array | None, NDArray[np.float32], Array, NDArray[np.float32]],
+                     count: int, least: float) -> bool | None:
+        """Where the view turned into frame ``j`` of the chunk, ``step`` frames before the
+        newest, by ``least`` of its width or more, and tracking the reference's own points
+        into it (``count`` of them held; ``before``: the state before) failed or put it
+        more than ``turn_agree_px`` off where the camera's turn from the frame after it
+        puts it (:func:`~gazemap.tracking.turn.turn_between`), place it by that turn and
+        put its points there: True, or False where fewer than ``min_kept`` of them are
+        then in view (the turn brought the reference into view there: following back
+        ends); None (tracking stands) otherwise.  In a smear the reference's own points
+        are too few or too soft for the eight parameters of a homography; the whole
+        view's turn has three (seed-4 fast: p95 0.95 -> 0.49 % of the width).  But a turn
+        is not a step, and the points that give it may be people walking past: where
+        tracking holds and agrees it stands, as it also follows the head's step between
+        frames (on the one-way walk, frames placed by the turn alone along 10 frames of a
+        walking turn drifted 0.2 % of the width a frame)."""
+        cfg = self.cfg
+        if len(self.view_motion) <= step:
+            return None
+        motion = self.view_motion[-step]  # from this frame to the next
+        if np.hypot(*motion) < least * self.camera.width:
+            return None
+        if j not in self.turns:
+            self.turns[j] = turn_between(self.camera, self.p, frames[-step], frames[-step - 1], -motion,
+                                         cfg, self._px)
+        turn = self.turns[j]
+        if turn is None:
+            return None
+        h = h_next @ np.linalg.inv(turn)
+        h /= h[2, 2]
+        if count >= cfg.min_tracked and back.h is not None and \
+                self._disagreement(ref, back.h, h) <= cfg.turn_agree_px:
+            return None  # tracking held and agrees: it sees the step of the head, too
+        back.restore(before)
+        back.h = h
+        raw = self.camera.raw_from_undistorted(apply(np.linalg.inv(back.h), back.ref), self.p)
+        inside = np.isfinite(raw).all(axis=1) & (raw >= 0).all(axis=1) & \
+            (raw < [self.camera.width, self.camera.height]).all(axis=1)
+        back.raw = raw[inside].astype(np.float32).reshape(-1, 1, 2)
+        back.ref, back.velocity = back.ref[inside], np.zeros_like(back.raw)
+        back.origin = back.origin_gray = None  # placed in this frame: followed on from it
+        return len(back.raw) >= cfg.min_kept
 
     def _settle_back(self, ref: PreparedReference, s: _State, k: int, history: deque[NDArray[np.uint8]],
                      hs: Array, st: NDArray[np.int8]) -> list[int]:
@@ -836,8 +895,6 @@ class AnchorTracker:
         up between anchor frames), else from ``prev``; guessed where they were plus their
         last motion."""
         cfg = self.cfg
-        win = (cfg.lk_window,) * 2
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
         src_img, src = prev, s.raw
         if s.origin is not None and s.origin_gray is not None:
             src_img, src = s.origin_gray, s.origin
@@ -846,16 +903,8 @@ class AnchorTracker:
                                     margin=2.0 * cfg.lk_window)
         off = np.array([x0, y0], np.float32)
         a, b = src_img[y0:y1, x0:x1], gray[y0:y1, x0:x1]
-        p0, g0 = src - off, guess - off
-        nxt, ok1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, g0, winSize=win, maxLevel=cfg.lk_levels,
-                                               criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        back, ok2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, p0.copy(), winSize=win,
-                                                maxLevel=cfg.lk_levels, criteria=crit,
-                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        nxt = nxt + off
-        fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
-        good = ok1.ravel().astype(bool) & ok2.ravel().astype(bool) & (fb < cfg.fb_max_px)
-        self._keep(s, good, nxt)
+        nxt, good = followed(a, b, src - off, guess - off, cfg.lk_window, cfg.lk_levels, cfg.fb_max_px)
+        self._keep(s, good, nxt + off)
         if len(s.raw) < cfg.min_kept:
             return len(s.raw)
         und = self.camera.undistorted_from_raw(s.raw.reshape(-1, 2), self.p)

@@ -137,6 +137,27 @@ class TrackerConfig:
     """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
     backfill_frames: int = 30
     """Frames a newly found reference is tracked back through, where it was missed (frames)."""
+    turn_min_motion: float = 0.035
+    """A newly found reference followed back through frames the view turned into this
+    fast is placed by the camera's turn between frames (the whole view's) where its own
+    tracked points fail or disagree with that turn (share of the width per frame).  At
+    45 px a frame (at 1280) a smear of a third of the motion (the shutter's share that
+    ``blur_shares`` assumes) reaches 15 px, most of a Lucas-Kanade window.  In slower
+    views the picture's own points hold, and the turn, which misses the head's step,
+    may follow people walking past and errs by a share of a small picture's width a
+    frame, did worse where they held (at 0.02: held-aside seed-7 crowd p95 0.333 ->
+    0.384 %, a small picture followed on its few points while people passed)."""
+    turn_fallback_motion: float = 0.02
+    """From this motion on the turn also places a reference followed back where nothing
+    else holds (tracking, the aligned smeared frame, the blocks in view), instead of
+    following back ending there (share of the width per frame)."""
+    turn_agree_px: float = 2.0
+    """Farthest the reference's corners by its tracked points may be from where the turn
+    puts them for the tracked points to stand (undistorted px at 1280)."""
+    turn_grid: float = 24.0
+    """Spacing of the grid over the whole frame whose points give that turn (px at 1280)."""
+    turn_tol_px: float = 2.0
+    """How far a grid point may be from where the turn puts it (undistorted px at 1280)."""
     settle_back: bool = True
     """Where a registration after a fast turn finds a reference off where its tracked
     points put it, it is followed back, and the frames tracked since the previous
