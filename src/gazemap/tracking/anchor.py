@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._imaging import in_mask
+from .._imaging import inside as in_image
 from ..camera import CameraModel, RawLattice
 from ..references import Reference
 from .blocks import agreeing, block_shifts
@@ -489,11 +490,10 @@ class AnchorTracker:
             return None  # tracking held and agrees: it sees the step of the head, too
         back.restore(before)
         back.h = h
-        raw = self.camera.raw_from_undistorted(apply(np.linalg.inv(back.h), back.ref), self.p)
-        inside = np.isfinite(raw).all(axis=1) & (raw >= 0).all(axis=1) & \
-            (raw < [self.camera.width, self.camera.height]).all(axis=1)
-        back.raw = raw[inside].astype(np.float32).reshape(-1, 1, 2)
-        back.ref, back.velocity = back.ref[inside], np.zeros_like(back.raw)
+        raw = self._raw_of(back.h, back.ref)
+        seen = in_image(raw, (self.camera.width, self.camera.height))
+        back.raw = raw[seen].astype(np.float32).reshape(-1, 1, 2)
+        back.ref, back.velocity = back.ref[seen], np.zeros_like(back.raw)
         back.origin = back.origin_gray = None  # placed in this frame: followed on from it
         return len(back.raw) >= cfg.min_kept
 
@@ -1328,8 +1328,11 @@ class AnchorTracker:
         return Estimate(None, est.inliers, est.matches, why) if why else est
 
     def _outline_raw(self, ref: PreparedReference, h: Array) -> Array:
-        und = apply(np.linalg.inv(h), ref.outline)
-        return self.camera.raw_from_undistorted(und, self.p)
+        return self._raw_of(h, ref.outline)
+
+    def _raw_of(self, h: Array, ref_xy: Array) -> Array:
+        """Raw frame pixels of reference points ``ref_xy`` (N, 2) where ``h`` places them."""
+        return self.camera.raw_from_undistorted(apply(np.linalg.inv(h), ref_xy), self.p)
 
     def _region(self, ref: PreparedReference, h: Array, pad: float) -> tuple[int, int, int, int] | None:
         raw = self._outline_raw(ref, h)
