@@ -60,6 +60,9 @@ def test_rotation_from_rays_is_the_rotation_that_took_them():
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     r = _turned(7.0, -3.0, 2.0)
     assert np.abs(rotation_from_rays(a, a @ r.T) - r).max() < 1e-12
+    r2 = _turned(-20.0, 5.0, 0.0)  # several sets of rays at once, each its own rotation
+    both = rotation_from_rays(np.stack([a[:25], a[25:]]), np.stack([a[:25] @ r.T, a[25:] @ r2.T]))
+    assert np.abs(both[0] - r).max() < 1e-12 and np.abs(both[1] - r2).max() < 1e-12
 
 
 @pytest.mark.parametrize("yaw, pitch, guess", [(4.0, 0.0, (70.0, 0.0)), (-2.5, 1.5, (-40.0, -20.0)),

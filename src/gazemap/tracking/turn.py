@@ -20,15 +20,17 @@ Array = NDArray[np.floating]  # float32 or float64
 
 __all__ = ["rotation_from_rays", "turn_between"]
 
-_TRIES = 100  # rotations fitted to pairs of rays: with half the points agreeing, one pair
-# of agreeing points is drawn with probability 1 - 0.75^100
+# rotations fitted to pairs of rays; with half the points agreeing, a pair of agreeing
+# points is among them with probability 1 - 0.75^100
+_TRIES = 100
 
 
 def rotation_from_rays(a: Array, b: Array) -> Array:
-    """The rotation R that best takes unit rays ``a`` (N, 3) to ``b`` (b ~ R a; Kabsch)."""
-    u, _, vt = np.linalg.svd(b.T @ a)
-    d = np.sign(np.linalg.det(u @ vt))
-    return u @ np.diag([1.0, 1.0, d]) @ vt
+    """The rotation R that best takes unit rays ``a`` (..., N, 3) to ``b`` (b ~ R a;
+    Kabsch), for each leading index alike."""
+    u, _, vt = np.linalg.svd(np.swapaxes(b, -1, -2) @ a)
+    u[..., :, 2] *= np.sign(np.linalg.det(u @ vt))[..., None]
+    return u @ vt
 
 
 def _robust_rotation(a: Array, b: Array, tol: float, tries: int, least: int) -> Array | None:
@@ -37,11 +39,7 @@ def _robust_rotation(a: Array, b: Array, tol: float, tries: int, least: int) -> 
     that results are repeatable); None where fewer than ``least`` agree."""
     rng = np.random.default_rng(0)
     pick = np.array([rng.choice(len(a), 2, replace=False) for _ in range(tries)])
-    m = np.einsum("tkj,tki->tji", b[pick], a[pick])  # sum over the pair of b a^T
-    u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[:, :, 2] *= d[:, None]
-    rs = u @ vt
+    rs = rotation_from_rays(a[pick], b[pick])
     agree = np.linalg.norm(np.einsum("tij,nj->tni", rs, a) - b[None], axis=2) < tol
     best = agree[np.argmax(agree.sum(axis=1))]
     if best.sum() < least:
