@@ -14,9 +14,7 @@ def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A textured reference, and the frame showing it moved by (300, 150) px."""
     noise = np.random.default_rng(3).uniform(0, 255, (400, 600)).astype(np.float32)
     ref = np.clip(cv2.GaussianBlur(noise, (0, 0), 3.0) * 4 - 384, 0, 255).astype(np.uint8)
-    frame_from_ref = np.array([[1.0, 0, 300], [0, 1.0, 150], [0, 0, 1]])
-    gray = cv2.warpPerspective(ref, frame_from_ref, (1280, 720), borderValue=(90,))
-    return ref, gray, np.linalg.inv(frame_from_ref)
+    return ref, *_seen(ref)
 
 
 @pytest.mark.parametrize("inner_share, inner_shift, score", [(0.0, 0.0, 0.520), (0.5, 0.0, 0.199),
@@ -94,3 +92,60 @@ def test_edge_sides_needs_the_picture_to_follow_the_reference_on_its_side():
     out = edge_sides(np.array([f.ravel() for f in frames]), np.array([ref.ravel()] * 4))
     assert out[0] == 0.0 and out[1] == 1.0
     assert np.isnan(out[2]) and np.isnan(out[3])
+
+
+
+def _blurred(gray: np.ndarray, taps: int) -> np.ndarray:
+    """``gray`` smeared along x by a motion of ``taps`` - 1 px during the exposure."""
+    kernel = np.full((1, taps), 1.0 / taps, np.float32)
+    return np.clip(cv2.filter2D(gray.astype(np.float32), -1, kernel, borderType=cv2.BORDER_REPLICATE)
+                   + 0.5, 0, 255).astype(np.uint8)
+
+
+def _seen(ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frame showing ``ref`` moved by (300, 150) px, and ``ref_from_frame``."""
+    frame_from_ref = np.array([[1.0, 0, 300], [0, 1.0, 150], [0, 0, 1]])
+    gray = cv2.warpPerspective(ref, frame_from_ref, (1280, 720), borderValue=(90,))
+    return gray, np.linalg.inv(frame_from_ref)
+
+
+def test_picture_seen_through_motion_blur_is_scored_against_the_smeared_reference():
+    """The view moved 72 px between frames and the exposure took a third of that: the
+    frame is smeared by 24 px along x.  Its fine texture no longer correlates with the
+    sharp reference (0.32, below the threshold), but it does with the reference smeared
+    alike (0.998-0.999).  Without the view's motion, or with it along the other axis,
+    nothing changes."""
+    noise = np.random.default_rng(3).uniform(0, 255, (400, 600)).astype(np.float32)
+    fine = cv2.GaussianBlur(noise, (0, 0), 1.0)
+    ref = np.clip(128 + (fine - fine.mean()) / fine.std() * 40, 0, 255).astype(np.uint8)
+    gray, ref_from_frame = _seen(ref)
+    camera = CameraModel.ideal(1280, 720)
+    gaze = np.array([[450.0, 250.0], [600.0, 350.0], [750.0, 400.0]])
+    args = (_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, camera,
+            camera.undistorted_camera_matrix(), gaze)
+    config = OcclusionConfig()
+    sharp = patch_scores(*args, config)
+    assert sharp == pytest.approx([0.318, 0.316, 0.323], abs=0.01)
+    assert patch_scores(*args, config, motion=np.array([72.0, 0.0])) == pytest.approx([0.999, 0.999, 0.998],
+                                                                                      abs=0.005)
+    assert patch_scores(*args, config, motion=np.array([0.0, 72.0])).tolist() == sharp.tolist()
+    assert patch_scores(*args, OcclusionConfig(blur_shares=()), motion=np.array([72.0, 0.0])).tolist() == \
+        sharp.tolist()
+
+
+def test_something_smooth_in_front_stays_hidden_through_motion_blur():
+    """A smooth grey occluder (a coat) in front of a picture of vertical stripes 12 px
+    apart, in a frame smeared by 24 px along x.  Smeared alike, the stripes average out to
+    a flat reference patch, which tells nothing: it does not count as 'nothing in front'
+    (the sharp check's rule for flat reference patches), and the gaze points stay hidden."""
+    x = np.arange(600)[None, :] * np.ones((400, 1))
+    ref = (128 + 60 * np.sin(2 * np.pi * x / 12)).astype(np.uint8)
+    gray, ref_from_frame = _seen(ref)
+    coat = 120 + np.random.default_rng(4).normal(0, 2, (720, 200))
+    gray[:, 560:760] = np.clip(coat, 0, 255).astype(np.uint8)
+    camera = CameraModel.ideal(1280, 720)
+    config = OcclusionConfig()
+    s = patch_scores(_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, camera,
+                     camera.undistorted_camera_matrix(), np.array([[640.0, 300.0], [660.0, 400.0]]), config,
+                     motion=np.array([72.0, 0.0]))
+    assert (s < config.threshold).all()

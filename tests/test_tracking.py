@@ -281,7 +281,7 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
     assert snapped_at == [i for i in range(1, 14) if i != interval]  # every tracked frame, as in a chunk
     assert read == list(range(15))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
-    for (_, gray, h, count), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):
+    for (_, gray, h, count, _), pose, (_, frame) in zip(followed, poses[1:], frames[1:14], strict=True):
         assert gray is frame
         assert count >= TrackerConfig().min_tracked
         assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px
@@ -779,3 +779,21 @@ def test_frames_before_where_following_back_failed_are_slid_by_their_share(monke
     for j in (1, 2):
         err = np.linalg.norm(apply(hs[j], apply(poses[j], q)) - q)
         assert abs(err - (2.0 * j - j / 3 * fixed_at_3)) < 0.3
+
+
+def test_each_frame_is_handed_on_with_the_views_motion_into_it():
+    """The frame hook gets the view's motion into each frame (for the occlusion check's
+    look through motion blur): a textured view whose content moves 12 px right and 4 px up
+    a frame, measured to within 1 px; the first frame of a chunk, with nothing before it,
+    none."""
+    texture = _texture(900)
+    camera = CameraModel.ideal(640, 480)
+    frames = [(i, np.ascontiguousarray(texture[100 + 4 * i: 580 + 4 * i, 200 - 12 * i: 840 - 12 * i]))
+              for i in range(6)]
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(), [])
+    seen: list[tuple[int, np.ndarray]] = []
+    tracker.run_chunk(frames, 0, 6, on_frame=lambda index, gray, hs, motion: seen.append((index, motion)))
+    assert [i for i, _ in seen] == list(range(6))
+    assert seen[0][1].tolist() == [0.0, 0.0]
+    for _, motion in seen[1:]:
+        assert motion == pytest.approx([12.0, -4.0], abs=1.0)

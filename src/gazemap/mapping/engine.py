@@ -212,7 +212,7 @@ class _Job:
         # one cache entry per reference and chunk: a reference's results do not depend on
         # the other references (nor on its name), so adding one, or another ROI's plane,
         # leaves the others' entries valid
-        common = digest("anchor-v18", fingerprint_file(rec.video_path), rec.frame_times,
+        common = digest("anchor-v19", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
                         {k: v for k, v in config.to_dict().items() if k != "workers"})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
@@ -334,10 +334,10 @@ class _Job:
             tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker, self.lattice)
             scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: []}
             frames = self._timed(reader.frames(b - 1, end))
-            for index, gray, h, count in tracker.follow_on(ref, hs[n][k - 1], frames):
+            for index, gray, h, count, motion in tracker.follow_on(ref, hs[n][k - 1], frames):
                 j = index - c_start
                 hs[n][j], st[n][j], inl[n][j] = h, TRACKED, count
-                self._occlusion([ref], index, gray, {n: h}, scores)
+                self._occlusion([ref], index, gray, {n: h}, scores, motion)
             for idx, val in scores[n]:
                 occl[n][idx] = val
 
@@ -361,12 +361,12 @@ class _Job:
         scores: dict[str, list[tuple[NDArray[np.intp], Array]]] = {n: [] for n in names}
         newest = start - 1
 
-        def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None]) -> None:
+        def on_frame(index: int, gray: NDArray[np.uint8], hs: dict[str, Array | None], motion: Array) -> None:
             nonlocal newest
             if self._stop.is_set() or (self.cancel is not None and self.cancel()):
                 raise CancelledError("cancelled by the user")
             if index < start + count:
-                self._occlusion(refs, index, gray, hs, scores)
+                self._occlusion(refs, index, gray, hs, scores, motion)
                 if index > newest:  # not a frame filled in backwards, counted before
                     newest = index
                     self._report(1)
@@ -395,8 +395,11 @@ class _Job:
         return xy.mean(axis=0) if np.isfinite(xy).all() else None
 
     def _occlusion(self, refs: list[PreparedReference], index: int, gray: NDArray[np.uint8],
-                   hs: dict[str, Array | None], scores: dict[str, list[tuple[NDArray[np.intp], Array]]]
-                   ) -> None:
+                   hs: dict[str, Array | None], scores: dict[str, list[tuple[NDArray[np.intp], Array]]],
+                   motion: Array | None = None) -> None:
+        """Occlusion scores of the confident samples nearest to frame ``index`` on each
+        located reference; ``motion``: the view's motion into the frame (raw px, a vector),
+        for the look through motion blur."""
         idx = self._confident_samples(index)
         if idx.size == 0:
             return
@@ -409,7 +412,7 @@ class _Job:
             on = inside(apply(h, self.gaze_und[idx]), ref.reference.size)
             if on.any():
                 s = patch_scores(gray, self.pyramids[name], h, self.rec.camera, self.p,
-                                 g.xy[idx[on]], self.cfg.occlusion)
+                                 g.xy[idx[on]], self.cfg.occlusion, motion)
                 scores[name].append((idx[on], s))
 
 

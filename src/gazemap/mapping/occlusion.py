@@ -11,6 +11,10 @@ leave doubt, the patch is split by straight lines: where one side is explained b
 reference and the other is smooth (as a person's clothes and skin are, seen against a
 picture's detail) far better than the reference explains the whole patch, the gaze point
 is on whichever side it falls.
+
+While the view moves, the frame is smeared by motion blur and its fine detail no longer
+correlates with the sharp reference.  Where a patch scores low then, the reference is
+smeared alike (averaged along the view's motion between frames) and scored again.
 """
 
 from __future__ import annotations
@@ -68,6 +72,19 @@ class OcclusionConfig:
     """The split is taken where the residual of the reference fitted to the picture's side
     (positively correlated) plus the other side's variance is below this share of the
     residual of the reference fitted to the whole patch (share)."""
+    blur_shares: tuple[float, ...] = (0.33, 0.66)
+    """Where a patch scores below the threshold while the view moves, the reference is
+    smeared along the view's motion between frames by each of these shares of it (the
+    exposure as a share of the frame interval) and scored again; the best counts (shares;
+    () = never)."""
+    blur_min: float = 0.7
+    """A smeared reference's score counts only from this on (NCC).  Smearing smooths the
+    reference, and something smooth in front (a person's coat) correlates with a smoothed
+    picture more easily than with a sharp one: pictures seen through motion blur scored
+    0.74-0.99 against the smeared reference on the synthetic clips, people in front
+    mostly below 0.55."""
+    blur_min_px: float = 1.5
+    """Smears shorter than this are not tried (frame px)."""
 
 
 class ReferencePyramid:
@@ -90,29 +107,55 @@ class ReferencePyramid:
 
 def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
                  camera: CameraModel, p: Array, gaze_raw: Array,
-                 config: OcclusionConfig = OcclusionConfig()) -> Array:
+                 config: OcclusionConfig = OcclusionConfig(), motion: Array | None = None) -> Array:
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
 
     The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it (the
     latter, where below the threshold, the best over frame patches ``inner_shift`` off).
     Where that is below ``edge_below`` and an outline of something in front splits the
-    patch around the gaze point, 1 if the gaze point is on the picture's side, else 0."""
+    patch around the gaze point, 1 if the gaze point is on the picture's side, else 0.
+    With ``motion`` (the view's motion between frames, raw px, a vector), scores below the
+    threshold are taken again with the reference smeared by each of ``blur_shares`` of it;
+    the best of those counts where it reaches ``blur_min``."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
+    args = (frame.astype(np.float32), ref, ref_from_undistorted, camera, p)
+    score = _scores(args, gaze_raw, config, None)
+    if motion is None or not (low := np.nonzero(score < config.threshold)[0]).size:
+        return score
+    smeared = np.full(len(low), -np.inf)
+    for share in config.blur_shares:
+        smear = share * np.asarray(motion, np.float64)
+        if np.hypot(*smear) >= config.blur_min_px:
+            smeared = np.maximum(smeared, _scores(args, gaze_raw[low], config, smear))
+    score[low] = np.where(smeared >= config.blur_min, smeared, score[low])
+    return score
+
+
+_SMEAR_SAMPLES = 15
+"""At most this many reference samples along a smear (count)."""
+
+_Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, CameraModel, Array]
+
+
+def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None) -> Array:
+    """:func:`patch_scores` without the second look through motion blur; with ``smear``
+    (raw px, a vector) the reference smeared along it and no split along an outline."""
+    camera = args[3]
     r = config.radius * camera.width
-    frame_f = frame.astype(np.float32)
-    args = (frame_f, ref, ref_from_undistorted, camera, p)
-    score = _scores_at(*args, gaze_raw, r, config)
+    score = _scores_at(*args, gaze_raw, r, config, smear=smear)
     if config.inner_share > 0:
         r_in = config.inner_share * r
-        inner = _scores_at(*args, gaze_raw, r_in, config)
+        inner = _scores_at(*args, gaze_raw, r_in, config, smear=smear)
         d = config.inner_shift * camera.width
         if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
             # the centred place is scored again with the others: the reference's pyramid
             # level follows the scale of the samples scored together
             shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
-            inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts)
+            inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear)
         score = np.minimum(score, inner)
+    if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
+        return score
     if config.edge_radius > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
         side = _edge_sides(*args, gaze_raw[doubt], config)
         split = np.isfinite(side)
@@ -122,37 +165,47 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
                camera: CameraModel, p: Array, gaze_raw: Array, r: float, config: OcclusionConfig,
-               frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),)) -> Array:
+               frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
+               smear: Array | None = None) -> Array:
     """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
     the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
-    reference's."""
+    reference's, the reference smeared along ``smear`` (raw px; None = sharp).  A smeared
+    reference's flat patches score -inf: smoothed flat, they tell nothing."""
     n = len(gaze_raw)
     raw, off, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
-                                            config.grid)
+                                            config.grid, smear)
     weight = np.exp(-0.5 * (off ** 2).sum(axis=1) / (0.5 * r) ** 2)
     best = np.full(n, -np.inf)
     for shift in frame_shifts:
         at = raw + np.asarray(shift)
         frame_vals = sample_points(frame, at[:, 0], at[:, 1], border=np.nan).reshape(n, -1)
-        best = np.maximum(best, [_similarity(a, b, weight, config)
+        best = np.maximum(best, [_similarity(a, b, weight, config, judge_flat=smear is None)
                                  for a, b in zip(frame_vals, ref_vals, strict=True)])
     return best
 
 
 def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camera: CameraModel,
-                       p: Array, gaze_raw: Array, r: float, grid: int) -> tuple[Array, Array, Array]:
+                       p: Array, gaze_raw: Array, r: float, grid: int,
+                       smear: Array | None = None) -> tuple[Array, Array, Array]:
     """Raw pixels (N * grid**2, 2) of square patches of half-size ``r`` around each gaze
     point, their offsets (grid**2, 2) and the reference's values there (N, grid**2; NaN
-    off the reference), from the pyramid level of the scale they are seen at."""
+    off the reference), from the pyramid level of the scale they are seen at; with
+    ``smear`` (raw px, a vector), the mean of the values along it, centred on each pixel,
+    one sample a pixel up to ``_SMEAR_SAMPLES`` (NaN where any falls off the reference)."""
     n = len(gaze_raw)
     g = np.linspace(-r, r, grid)
     off = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     raw = (gaze_raw[:, None, :] + off[None]).reshape(-1, 2)
-    ref_xy = apply(ref_from_undistorted, camera.undistorted_from_raw(raw, p))
-    step = np.linalg.norm(ref_xy.reshape(n, grid, grid, 2)[:, :, 1:]
-                          - ref_xy.reshape(n, grid, grid, 2)[:, :, :-1], axis=-1)
+    smear = np.zeros(2) if smear is None else smear
+    count = min(_SMEAR_SAMPLES, int(np.ceil(np.hypot(*smear))) | 1)
+    along = (np.arange(count) - (count - 1) / 2) / max(count - 1, 1)  # -0.5 .. 0.5; one: 0
+    ref_xy = np.stack([apply(ref_from_undistorted, camera.undistorted_from_raw(raw + t * smear, p))
+                       for t in along])
+    middle = ref_xy[len(along) // 2].reshape(n, grid, grid, 2)
+    step = np.linalg.norm(middle[:, :, 1:] - middle[:, :, :-1], axis=-1)
     scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
-    return raw, off, ref.sample(np.nan_to_num(ref_xy, nan=-1e4), scale).reshape(n, -1)
+    vals = ref.sample(np.nan_to_num(ref_xy.reshape(-1, 2), nan=-1e4), scale).reshape(len(along), n, -1)
+    return raw, off, vals.mean(axis=0)
 
 
 def _edge_sides(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
@@ -227,8 +280,10 @@ def _spread(m: Array) -> Array:
 
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
-                config: OcclusionConfig) -> float:
-    """Correlation of two patches, weighted towards the gaze point at their centre."""
+                config: OcclusionConfig, judge_flat: bool = True) -> float:
+    """Correlation of two patches, weighted towards the gaze point at their centre; a flat
+    reference patch (``flat_ref_std``) is judged by the frame patch's spread, or, without
+    ``judge_flat``, scores -inf."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 0.3 * len(a):
         return 1.0  # too little of the patch on both images to judge
@@ -237,6 +292,8 @@ def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
     a, b = a - (w * a).sum(), b - (w * b).sum()
     sa, sb = float(np.sqrt((w * a * a).sum())), float(np.sqrt((w * b * b).sum()))
     if sb < config.flat_ref_std:
+        if not judge_flat:
+            return -np.inf
         return 0.0 if sa > config.busy_frame_std else 1.0
     if sa < 1e-3:
         return 0.0

@@ -297,7 +297,10 @@ class ChunkResult:
     inliers: dict[str, NDArray[np.int32]]
 
 
-FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None]], None]
+FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None], Array], None]
+"""Called with each frame processed or filled in: its index, the frame, each reference's
+``ref_from_undistorted`` there (None where not located) and the view's motion into it
+(px, a vector)."""
 GazeAt = Callable[[int], Array | None]
 
 
@@ -403,10 +406,11 @@ class AnchorTracker:
                     filled = self._settle_back(ref, states[n], k, history, hs[n], st[n])
                 if on_frame is not None:
                     for j in filled:  # let the caller see the frames now located or moved
-                        on_frame(start + j, history[j - k - 1], {n: hs[n][j]})
+                        on_frame(start + j, history[j - k - 1], {n: hs[n][j]}, self.view_motion[j - k - 1])
             prev = gray
             if on_frame is not None:
-                on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names})
+                on_frame(index, gray, {n: (hs[n][k] if st[n][k] else None) for n in names},
+                         self.view_motion[-1])
         return ChunkResult(start, hs, st, inl)
 
     def _backfill(self, ref: PreparedReference, s: _State, k: int,
@@ -558,17 +562,20 @@ class AnchorTracker:
         return apply(np.linalg.inv(h), ref.region)
 
     def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
-                  ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int]]:
+                  ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int, Array]]:
         """Follow a reference located by ``h`` in the first of ``frames`` into the next
         ones, as a chunk follows it (tracked points, snapped to the reference; aligned to
         it every ``anchor_interval`` frames and where tracking weakens); yields ``(index,
-        frame, ref_from_undistorted, points)`` per following frame and stops at the first
+        frame, ref_from_undistorted, points, motion)`` (``motion``: the view's, into the
+        frame, px, a vector) per following frame and stops at the first
         where neither holds (reading no further frames).  Hands a reference over from
         one chunk to the next, whose fresh search can miss a far or pale picture that
         was being followed."""
         s, prev, cfg = _State(h=h.copy()), None, self.cfg
+        gate = MotionGate(self.camera.width, self.camera.height)
         for index, frame in frames:
             gray = np.ascontiguousarray(frame)
+            gate.update(gray)
             if prev is None:
                 self._seed_confirmed(ref, s, gray)
                 s.origin, s.origin_gray = s.raw.copy(), gray
@@ -586,7 +593,7 @@ class AnchorTracker:
             elif cfg.snap:
                 self._snap_tracked(ref, s, gray)
             assert s.h is not None
-            yield index, gray, s.h.copy(), count
+            yield index, gray, s.h.copy(), count, gate.step.copy()
             prev = gray
 
     # ------------------------------------------------------------------ per frame
