@@ -499,3 +499,21 @@ def test_a_followed_reference_is_handed_over_to_the_next_chunk(small, monkeypatc
             assert np.linalg.norm(apply(_h(b, f), frame_xy) - centre) < 0.01 * r.size[0]
             followed += 1
     assert followed >= 10
+
+
+def test_occlusion_check_is_given_the_views_motion_into_each_frame(small, monkeypatch):
+    """Every occlusion check gets the view's motion into its frame (a vector), so that it
+    can look through motion blur; the small clip's view moves, so some are not zero."""
+    from gazemap.mapping import engine
+
+    motions: list[np.ndarray] = []
+
+    def spy(*args, **kw):
+        motions.append(np.asarray(args[7] if len(args) > 7 else kw["motion"]))
+        return patch_scores(*args, **kw)
+
+    patch_scores = engine.patch_scores
+    monkeypatch.setattr(engine, "patch_scores", spy)
+    map_recording(open_recording(small), _refs(small))
+    assert motions and all(m.shape == (2,) and np.isfinite(m).all() for m in motions)
+    assert max(float(np.hypot(*m)) for m in motions) > 1.0

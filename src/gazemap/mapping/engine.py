@@ -396,7 +396,7 @@ class _Job:
 
     def _occlusion(self, refs: list[PreparedReference], index: int, gray: NDArray[np.uint8],
                    hs: dict[str, Array | None], scores: dict[str, list[tuple[NDArray[np.intp], Array]]],
-                   motion: Array | None = None) -> None:
+                   motion: Array) -> None:
         """Occlusion scores of the confident samples nearest to frame ``index`` on each
         located reference; ``motion``: the view's motion into the frame (raw px, a vector),
         for the look through motion blur."""

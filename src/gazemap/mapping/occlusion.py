@@ -170,7 +170,8 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
     the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
     reference's, the reference smeared along ``smear`` (raw px; None = sharp).  A smeared
-    reference's flat patches score -inf: smoothed flat, they tell nothing."""
+    reference's flat patches score -inf: smoothed flat, they tell nothing
+    (:func:`_similarity`)."""
     n = len(gaze_raw)
     raw, off, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
                                             config.grid, smear)
@@ -179,7 +180,7 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     for shift in frame_shifts:
         at = raw + np.asarray(shift)
         frame_vals = sample_points(frame, at[:, 0], at[:, 1], border=np.nan).reshape(n, -1)
-        best = np.maximum(best, [_similarity(a, b, weight, config, judge_flat=smear is None)
+        best = np.maximum(best, [_similarity(a, b, weight, config, sharp=smear is None)
                                  for a, b in zip(frame_vals, ref_vals, strict=True)])
     return best
 
@@ -280,19 +281,21 @@ def _spread(m: Array) -> Array:
 
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
-                config: OcclusionConfig, judge_flat: bool = True) -> float:
-    """Correlation of two patches, weighted towards the gaze point at their centre; a flat
-    reference patch (``flat_ref_std``) is judged by the frame patch's spread, or, without
-    ``judge_flat``, scores -inf."""
+                config: OcclusionConfig, sharp: bool = True) -> float:
+    """Correlation of two patches, weighted towards the gaze point at their centre.  Where
+    too little of the patch is on both images, or the reference patch is flat
+    (``flat_ref_std``), the sharp reference's score is 1, or for a flat one 0 where the
+    frame patch is busy (``busy_frame_std``); a smeared reference's (not ``sharp``) is
+    -inf: what it cannot judge must not pass as seen."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 0.3 * len(a):
-        return 1.0  # too little of the patch on both images to judge
+        return 1.0 if sharp else -np.inf  # too little of the patch on both images to judge
     w = weight[ok] / weight[ok].sum()
     a, b = a[ok], b[ok]
     a, b = a - (w * a).sum(), b - (w * b).sum()
     sa, sb = float(np.sqrt((w * a * a).sum())), float(np.sqrt((w * b * b).sum()))
     if sb < config.flat_ref_std:
-        if not judge_flat:
+        if not sharp:
             return -np.inf
         return 0.0 if sa > config.busy_frame_std else 1.0
     if sa < 1e-3:
