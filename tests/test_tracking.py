@@ -781,19 +781,30 @@ def test_frames_before_where_following_back_failed_are_slid_by_their_share(monke
         assert abs(err - (2.0 * j - j / 3 * fixed_at_3)) < 0.3
 
 
-def test_each_frame_is_handed_on_with_the_views_motion_into_it():
+def test_each_frame_is_handed_on_with_the_views_motion_into_it(monkeypatch):
     """The frame hook gets the view's motion into each frame (for the occlusion check's
     look through motion blur): a textured view whose content moves 12 px right and 4 px up
     a frame, measured to within 1 px; the first frame of a chunk, with nothing before it,
-    none."""
+    none.  Frames filled in backwards (a reference found in frame 3 and followed back to
+    frame 0) are handed on again with their own motion, not the newest frame's."""
     texture = _texture(900)
     camera = CameraModel.ideal(640, 480)
     frames = [(i, np.ascontiguousarray(texture[100 + 4 * i: 580 + 4 * i, 200 - 12 * i: 840 - 12 * i]))
               for i in range(6)]
-    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(), [])
+    prepared = prepare_reference(Reference("tex", texture[:256, :256].copy()), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(), [prepared])
+    at = iter(range(6))
+
+    def step(ref, s, gray, prev, search):
+        if next(at) < 3:
+            return LOST, 0
+        s.h = np.eye(3)
+        return REGISTERED, 50
+
+    monkeypatch.setattr(tracker, "_step", step)
+    monkeypatch.setattr(tracker, "_backfill", lambda *a: [2, 1, 0])
     seen: list[tuple[int, np.ndarray]] = []
     tracker.run_chunk(frames, 0, 6, on_frame=lambda index, gray, hs, motion: seen.append((index, motion)))
-    assert [i for i, _ in seen] == list(range(6))
-    assert seen[0][1].tolist() == [0.0, 0.0]
-    for _, motion in seen[1:]:
-        assert motion == pytest.approx([12.0, -4.0], abs=1.0)
+    assert [i for i, _ in seen] == [0, 1, 2, 2, 1, 0, 3, 4, 5]
+    for index, motion in seen:
+        assert motion == pytest.approx([0.0, 0.0] if index == 0 else [12.0, -4.0], abs=1.0)

@@ -136,12 +136,14 @@ _SMEAR_SAMPLES = 15
 """At most this many reference samples along a smear (count)."""
 
 _Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, CameraModel, Array]
+"""The frame (float32), the reference's pyramid, ``ref_from_undistorted``, the camera and
+the undistorted view's camera matrix, as the scoring functions take them."""
 
 
 def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None) -> Array:
     """:func:`patch_scores` without the second look through motion blur; with ``smear``
     (raw px, a vector) the reference smeared along it and no split along an outline."""
-    camera = args[3]
+    camera = args[3]  # args: frame, reference pyramid, ref_from_undistorted, camera, p
     r = config.radius * camera.width
     score = _scores_at(*args, gaze_raw, r, config, smear=smear)
     if config.inner_share > 0:

@@ -66,16 +66,13 @@ def turn_between(camera: CameraModel, p: Array, src: NDArray[np.uint8], dst: NDA
     least = cfg.min_inliers
     if good.sum() < least:
         return None
-    a = camera.undistorted_from_raw(grid[good].astype(np.float64), p)
-    b = camera.undistorted_from_raw(moved[good].astype(np.float64), p)
-    fin = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+    ra, rb = (camera.rays_from_raw(x.astype(np.float64)) for x in (grid[good], moved[good]))
+    # in front of the camera, as points of the undistorted view are
+    fin = np.isfinite(ra).all(axis=1) & np.isfinite(rb).all(axis=1) & (ra[:, 2] > 0) & (rb[:, 2] > 0)
     if fin.sum() < least:
         return None
-    p_inv = np.linalg.inv(p)
-    rays = [np.column_stack([x[fin], np.ones(int(fin.sum()))]) @ p_inv.T for x in (a, b)]
-    ra, rb = (r / np.linalg.norm(r, axis=1, keepdims=True) for r in rays)
-    r = _robust_rotation(ra, rb, cfg.turn_tol_px * px / p[0, 0], _TRIES, least)
+    r = _robust_rotation(ra[fin], rb[fin], cfg.turn_tol_px * px / p[0, 0], _TRIES, least)
     if r is None:
         return None
-    turn = p @ r @ p_inv
+    turn = p @ r @ np.linalg.inv(p)
     return turn / turn[2, 2]
