@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -54,6 +53,12 @@ def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFr
     return df
 
 
+def text(values: pd.Series) -> pd.Series:
+    """A column as strings, empty where a cell is empty (a column read with no text in
+    it comes as float NaN, which ``fillna("")`` may no longer turn into text)."""
+    return values.astype(object).where(values.notna(), "").astype(str)
+
+
 def check_finite(df: pd.DataFrame, columns: Sequence[str], path: Path) -> None:
     for col in columns:
         bad = ~np.isfinite(df[col].to_numpy(dtype=np.float64))
@@ -88,29 +93,3 @@ def atomic_file(path: Path, suffix: str = ".part") -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-
-
-@contextlib.contextmanager
-def atomic_dir(path: Path, replace: bool = True) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; move it into place on success.
-
-    On any exception (Ctrl-C included) the temporary folder is removed and an existing
-    ``path`` is left untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent))
-    try:
-        yield tmp
-        os.chmod(tmp, 0o755)
-        if path.exists() and replace:
-            old = path.with_name(f".{path.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            path.rename(old)
-            tmp.rename(path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)

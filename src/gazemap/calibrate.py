@@ -19,9 +19,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._io import atomic_file
 from .camera import CameraModel, Model
 from .errors import ConfigError, FormatError
+from .ownership import owned_file
 from .video import VideoReader, probe
 
 __all__ = ["CalibrationConfig", "Calibration", "find_views", "calibrate_video"]
@@ -157,6 +157,8 @@ def calibrate_video(video: str | Path, config: CalibrationConfig = CalibrationCo
 
 
 def write_camera(camera: CameraModel, path: Path) -> Path:
-    with atomic_file(Path(path)) as tmp:
+    """Write ``camera`` as JSON; a file there that gazemap did not write (a recording's
+    own camera.json) is refused, not replaced."""
+    with owned_file(Path(path), "calibrate") as tmp:
         camera.save(tmp)
     return Path(path)

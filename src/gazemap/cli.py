@@ -70,7 +70,10 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--keyframe", type=int, help="use the undistorted frame N as reference")
     mp.add_argument("--aois", type=Path, help="AOIs file (reference pixels; raw frame pixels "
                     "of the keyframe with --keyframe)")
-    mp.add_argument("--out", type=Path, required=True, help="output folder")
+    mp.add_argument("--out", type=Path, required=True, help="output folder: new, empty or an "
+                    "earlier gazemap output (only what mapping writes is replaced)")
+    mp.add_argument("--force", action="store_true", help="write into a folder that holds other "
+                    "files (they are kept; none is deleted)")
     mp.add_argument("--start", type=float, help="section start (s from the first frame)")
     mp.add_argument("--end", type=float, help="section end (s from the first frame)")
     mp.add_argument("--frames", action="store_true", help="--start/--end are frame numbers")
@@ -145,6 +148,8 @@ def _parser() -> argparse.ArgumentParser:
     syn.add_argument("--lens", choices=("fisheye", "pinhole"), default="fisheye",
                      help="fisheye: the thesis's calibration (default); pinhole: radial-tangential")
     syn.add_argument("--gaze-rate", type=float, default=120.0, help="Hz, default 120")
+    syn.add_argument("--force", action="store_true", help="write into a folder that holds other "
+                     "files (they are kept; none is deleted)")
     return p
 
 
@@ -195,7 +200,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
     opt = SynthOptions(scene=args.scene, seconds=args.seconds, width=args.size[0],
                        height=args.size[1], seed=args.seed, gaze_rate=args.gaze_rate, lens=args.lens)
-    synthesize(args.out, opt, ProgressBar(f"rendering {args.scene}"))
+    synthesize(args.out, opt, ProgressBar(f"rendering {args.scene}"), force=args.force)
     print(f"wrote {args.out} (scene {args.scene}; truth in {args.out / 'truth'}, "
           f"reference images in {args.out / 'references'})")
     return 0
@@ -228,13 +233,17 @@ def _count(text: str) -> int:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
-    from .mapping import AOI, MapConfig, load_aois, map_keyframe, map_recording
+    from .mapping import AOI, MapConfig, load_aois, map_keyframe, map_recording, planned_files
     from .mapping.cache import default_cache_dir
+    from .ownership import check_folder
     from .progress import ProgressBar
     from .references import load_reference
 
     rec = _open(args)
     section = _section(rec, args)
+    keep = _inputs(rec, args)
+    names = [p.stem for p in args.reference] if args.reference else [f"keyframe_{args.keyframe}"]
+    check_folder(args.out, args.force, planned_files(names), keep)  # before the work
     cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
     if args.method == "chain":
         from .mapping.chain import map_chain
@@ -245,26 +254,36 @@ def _cmd_map(args: argparse.Namespace) -> int:
         raw = load_aois(args.aois, [name]) if args.aois else None
         result = map_chain(rec, args.keyframe, raw, frames=section, cache_dir=cache,
                            progress=ProgressBar("chaining"))
-        return _written(result, args.out)
+        return _written(result, args, keep)
     config = MapConfig(workers=args.workers)
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
         result = map_keyframe(rec, args.keyframe, raw, frames=section, cache_dir=cache,
                               progress=ProgressBar("mapping"), config=config)
-        return _written(result, args.out)
+        return _written(result, args, keep)
     refs = [load_reference(p) for p in args.reference]
     aois = [AOI(a["name"], a["reference"], a["corners"])
             for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"), config=config)
-    return _written(result, args.out)
+    return _written(result, args, keep)
 
 
-def _written(result, out: Path) -> int:
+def _inputs(rec, args: argparse.Namespace) -> list[Path]:
+    """The files a mapping reads, which its output must never replace: the recording's
+    own files, the video, the gaze and camera files, the references and the AOIs."""
+    root = Path(rec.metadata.get("root", rec.video_path.parent))
+    files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
+    named = [rec.video_path, args.aois, args.gaze, args.camera, *(args.reference or [])]
+    return files + [Path(p) for p in named if p is not None]
+
+
+def _written(result, args: argparse.Namespace, keep: list[Path]) -> int:
     from .mapping import write_result
 
-    write_result(result, out)
+    out = args.out
+    write_result(result, out, args.force, keep)
     counts = result.run["status_counts"]
     total = max(1, sum(counts.values()))
     print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from .._io import atomic_file
 from ..camera import CameraModel
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from .evaluate import evaluate, read_annotations
 from .fixations import FixationConfig, detect_fixations
 from .metrics import MetricsConfig, aoi_metrics, visits
@@ -54,7 +54,7 @@ def write_analysis(analysis: Analysis, out: Path) -> list[Path]:
     """``fixations.csv`` and ``aoi_metrics.csv`` in ``out``, each written atomically."""
     paths = []
     for name, df in (("fixations.csv", analysis.fixations), ("aoi_metrics.csv", analysis.aoi_metrics)):
-        with atomic_file(Path(out) / name) as tmp:
+        with owned_file(Path(out) / name, "analyze") as tmp:
             df.to_csv(tmp, index=False, float_format="%.6f")
         paths.append(Path(out) / name)
     return paths

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .._io import read_table
+from .._io import read_table, text
 from ..errors import FormatError
 from ..mapping.engine import MappingResult
 from ..recording import LOW_CONFIDENCE
@@ -48,7 +48,7 @@ def read_annotations(path: str | Path) -> pd.DataFrame:
     rev = df["end"] < df["start"]
     if rev.any():
         raise FormatError(f"end before start in data row {int(np.argmax(rev)) + 1}", path)
-    df["aoi"] = df["aoi"].fillna("").astype(str).str.strip()
+    df["aoi"] = text(df["aoi"]).str.strip()
     if (df["aoi"] == "").any():
         raise FormatError(f"empty aoi name in data row {int(np.argmax(df['aoi'] == '')) + 1}", path)
     return df[["aoi", "start", "end"]]

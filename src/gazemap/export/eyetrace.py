@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .._io import atomic_file
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from ..recording import LOW_CONFIDENCE
 
 __all__ = ["JOURNAL_COLUMNS", "eyetrace_tables", "write_eyetrace", "write_journal"]
@@ -80,7 +80,7 @@ def write_journal(df: pd.DataFrame, path: Path) -> None:
     """Write a table in EyeRecToo's layout: every field, header included, ends with a tab."""
     lines = ["".join(f"{c}\t" for c in df.columns)]
     lines += ["".join(f"{v}\t" for v in row) for row in df.itertuples(index=False, name=None)]
-    with atomic_file(path) as tmp:
+    with owned_file(path, "export") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 
 

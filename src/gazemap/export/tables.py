@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from .._io import atomic_file
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 
 __all__ = ["TABLE_FORMATS", "result_tables", "write_tables"]
 
@@ -37,7 +37,7 @@ def write_tables(tables: dict[str, pd.DataFrame], folder: Path, fmt: str) -> lis
     paths = []
     for name, df in tables.items():
         path = Path(folder) / f"{name}.{fmt}"
-        with atomic_file(path) as tmp:
+        with owned_file(path, "export") as tmp:
             if fmt == "csv":
                 df.to_csv(tmp, index=False, float_format="%.6f")
             else:

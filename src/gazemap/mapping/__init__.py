@@ -3,7 +3,7 @@
 from .aoi import AOI, load_aois, whole_image_aoi
 from .engine import MapConfig, MappingResult, map_recording
 from .keyframe import keyframe_planes, map_keyframe
-from .output import read_result, write_result
+from .output import planned_files, read_result, write_result
 
 __all__ = ["AOI", "MapConfig", "MappingResult", "keyframe_planes", "load_aois", "map_keyframe",
-           "map_recording", "read_result", "whole_image_aoi", "write_result"]
+           "map_recording", "planned_files", "read_result", "whole_image_aoi", "write_result"]

@@ -14,35 +14,49 @@ one back.
     aois.json                     the AOIs used, in reference pixels
     run.json                      parameters, versions, timings, counts per status, camera
 
-The folder is written under a temporary name and renamed when complete.
+The folder is written under a temporary name and renamed when complete; into an
+earlier output only these files are replaced, and a folder holding files gazemap did not
+write is refused unless ``force`` (:mod:`gazemap.ownership`).
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 
-from .._io import atomic_dir, read_json, read_table
+from .._io import read_json, read_table, text
 from ..errors import FormatError, MissingFileError
+from ..ownership import owned_dir
 from ..references import Reference
 from .aoi import AOI
 from .engine import MappingResult
 
-__all__ = ["write_result", "read_result"]
+__all__ = ["write_result", "read_result", "planned_files"]
 
 GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "reference", "ref_x",
                 "ref_y", "confidence"]
 
 
-def write_result(result: MappingResult, out: Path) -> Path:
+def planned_files(references: Iterable[str]) -> list[str]:
+    """The files (relative paths) a mapping onto ``references`` writes, but planes.csv."""
+    return ["gaze.csv", "scene_gaze.csv", "aois.json", "run.json"] + [
+        f"{r}/{n}" for r in references for n in ("gaze.csv", "homographies.csv", "reference.png")]
+
+
+def write_result(result: MappingResult, out: Path, force: bool = False,
+                 protect: Iterable[Path] = ()) -> Path:
+    """Write ``result`` as the folder ``out``.  ``protect``: the job's input files, never
+    overwritten; ``force``: write into a folder that holds files gazemap did not write
+    (they are kept)."""
     out = Path(out)
     t = time.perf_counter()
-    with atomic_dir(out) as tmp:
+    with owned_dir(out, "map", force, protect) as tmp:
         result.gaze.to_csv(tmp / "gaze.csv", index=False, float_format="%.6f")
         if result.scene_gaze is not None:
             result.scene_gaze.to_csv(tmp / "scene_gaze.csv", index=False, float_format="%.6f")
@@ -80,7 +94,7 @@ def _gaze_table(path: Path) -> pd.DataFrame:
     if missing:
         raise FormatError(f"missing column(s) {', '.join(missing)}", path)
     for col in ("status", "aoi", "reference"):
-        df[col] = df[col].fillna("").astype(str)
+        df[col] = text(df[col])
     return df[GAZE_COLUMNS]
 
 
@@ -107,8 +121,8 @@ def read_result(out: str | Path) -> MappingResult:
         if (folder / "planes.csv").is_file():
             planes[name] = read_table(folder / "planes.csv", ["frame", "timestamp", "inliers"])
             for col in ("plane", "status"):
-                planes[name][col] = planes[name][col].fillna("").astype(str)
-            homs[name]["plane"] = homs[name]["plane"].fillna("").astype(str)
+                planes[name][col] = text(planes[name][col])
+            homs[name]["plane"] = text(homs[name]["plane"])
     aoi_data = _json(out / "aois.json").get("aois", [])
     try:
         aois = [AOI(a["name"], a["reference"], np.asarray(a["corners"], np.float64))

@@ -45,8 +45,9 @@ class SynthOptions:
 
 
 def synthesize(out: str | Path, options: SynthOptions = SynthOptions(),
-               progress: Callable[[int, int], None] | None = None) -> Path:
-    """Render a synthetic recording into folder ``out`` (written atomically)."""
+               progress: Callable[[int, int], None] | None = None, force: bool = False) -> Path:
+    """Render a synthetic recording into folder ``out`` (written atomically; a folder
+    holding files gazemap did not write is refused unless ``force``)."""
     from .make import make_recording
 
-    return make_recording(Path(out), options, progress)
+    return make_recording(Path(out), options, progress, force)

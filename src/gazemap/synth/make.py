@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from .._io import atomic_dir
 from ..camera import THESIS_CAMERA, CameraModel
 from ..errors import ConfigError
+from ..ownership import owned_dir
 from ..readers.native import write_native
 from ..recording import Gaze, Recording
 from ..video import VideoWriter
@@ -54,7 +54,9 @@ def _check(opt: SynthOptions) -> None:
 
 
 def make_recording(out: Path, opt: SynthOptions,
-                   progress: Callable[[int, int], None] | None = None) -> Path:
+                   progress: Callable[[int, int], None] | None = None, force: bool = False) -> Path:
+    """Render the recording of ``opt`` as the folder ``out`` (a folder holding files
+    gazemap did not write is refused unless ``force``: :mod:`gazemap.ownership`)."""
     _check(opt)
     camera = synth_camera(opt)
     scene, seconds = build_scene(opt.scene, opt.seconds, opt.seed)
@@ -64,7 +66,7 @@ def make_recording(out: Path, opt: SynthOptions,
     frame_rel = np.arange(n_frames) / opt.fps + np.r_[0, rng.uniform(-1e-3, 1e-3, n_frames - 1)]
     gaze_rel = np.arange(0.0, n_frames / opt.fps, 1.0 / opt.gaze_rate)
     gaze_rel = gaze_rel + rng.uniform(-2e-4, 2e-4, len(gaze_rel)) + 0.5 / opt.gaze_rate
-    with atomic_dir(out) as tmp:
+    with owned_dir(out, "synth", force) as tmp:
         (tmp / "truth").mkdir()
         (tmp / "references").mkdir()
         frames_truth, id_area = _render_video(tmp / "scene.mp4", opt, seconds, frame_rel,

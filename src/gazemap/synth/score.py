@@ -31,6 +31,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from .._io import text
+
 __all__ = ["score_mapping", "score_keyframe", "truth_annotations", "true_homographies"]
 
 
@@ -52,7 +54,7 @@ def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd
     frames = pd.read_csv(rec_dir / "truth" / "frames.csv")
     conf_ok = gaze["confidence"].to_numpy() >= 0.6
     t_aoi = truth["aoi"].to_numpy().astype(str)
-    pred = gaze["aoi"].fillna("").to_numpy().astype(str)
+    pred = text(gaze["aoi"]).to_numpy()
     out: dict[str, Any] = _f1(pred[conf_ok], t_aoi[conf_ok])
     errs, times, on_total, located, fv_num, fv_den = [], [], 0, 0, 0, 0
     t = gaze["timestamp"].to_numpy()
@@ -107,7 +109,7 @@ def score_keyframe(rec_dir: Path, gaze: pd.DataFrame, aspect: dict[str, float]) 
     ok = gaze["confidence"].to_numpy() >= 0.6
     t_aoi = truth["aoi"].astype(str).to_numpy()
     t_aoi = np.where(np.isin(t_aoi, list(aspect)), t_aoi, "")
-    pred = gaze["aoi"].fillna("").astype(str).to_numpy()
+    pred = text(gaze["aoi"]).to_numpy()
     out: dict[str, Any] = _f1(pred[ok], t_aoi[ok])
     on = ok & (t_aoi != "")
     out["located"] = float(np.mean(gaze["status"].to_numpy()[on] == "mapped")) if on.any() else float("nan")
@@ -128,7 +130,7 @@ def score_keyframe(rec_dir: Path, gaze: pd.DataFrame, aspect: dict[str, float]) 
 def truth_annotations(truth_gaze: pd.DataFrame, first_frame_time: float) -> pd.DataFrame:
     """What a careful annotator would write: ``aoi, start, end`` intervals (seconds from
     the first frame) of consecutive samples whose gaze ray truly lands on the AOI."""
-    aoi = truth_gaze["aoi"].fillna("").astype(str).to_numpy()
+    aoi = text(truth_gaze["aoi"]).to_numpy()
     t = truth_gaze["timestamp"].to_numpy(np.float64) - first_frame_time
     change = np.nonzero(aoi[1:] != aoi[:-1])[0] + 1
     starts, stops = np.concatenate([[0], change]), np.concatenate([change, [len(aoi)]])

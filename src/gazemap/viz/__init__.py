@@ -7,10 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._io import atomic_file
 from ..analysis import Analysis
 from ..errors import ConfigError
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from .chain_video import write_chain_video
 from .heatmap import (
     HeatmapConfig,
@@ -29,7 +29,7 @@ __all__ = ["HeatmapConfig", "density", "sample_density", "fixation_density", "re
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:
-    with atomic_file(Path(path), ".part.png") as tmp:
+    with owned_file(Path(path), "viz", ".part.png") as tmp:
         if not cv2.imwrite(str(tmp), image):
             raise OSError(f"could not write {path}")
     return Path(path)

@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .._io import atomic_file
 from ..errors import ConfigError
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from ..recording import Recording
 from ..tracking.chain import rect_corners
 from ..video import VideoReader, VideoWriter
@@ -80,7 +80,7 @@ def write_chain_video(result: MappingResult, rec: Recording, path: Path,
     maps = rec.camera.undistortion_maps(p)
     w, h = rec.size
     rois = [a.corners for a in result.aois]
-    with atomic_file(Path(path), ".part.mp4") as tmp, VideoReader(rec.video_path) as reader, \
+    with owned_file(Path(path), "video", ".part.mp4") as tmp, VideoReader(rec.video_path) as reader, \
             VideoWriter(tmp, w - w % 2, h - h % 2, rec.frame_rate or 30.0) as out:
         for k, (index, raw) in enumerate(reader.frames(int(nums[0]), int(nums[-1]) + 1, gray=False)):
             img = cv2.remap(raw, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)

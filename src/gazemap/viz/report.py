@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .._io import atomic_file
 from ..analysis import Analysis
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_scanpath, sample_density
 
 __all__ = ["report_html", "write_report"]
@@ -180,6 +180,6 @@ def report_html(result: MappingResult, analysis: Analysis,
 
 def write_report(result: MappingResult, analysis: Analysis, path: Path,
                  config: HeatmapConfig = HeatmapConfig()) -> Path:
-    with atomic_file(Path(path)) as tmp:
+    with owned_file(Path(path), "report") as tmp:
         tmp.write_text(report_html(result, analysis, config), encoding="utf-8")
     return Path(path)

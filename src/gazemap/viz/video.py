@@ -16,11 +16,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .._io import atomic_file
 from ..camera import CameraModel
 from ..errors import CancelledError
 from ..mapping.aoi import AOI
 from ..mapping.engine import MappingResult
+from ..ownership import owned_file
 from ..recording import Recording
 from ..tracking.homography import image_corners, inverse
 from ..video import VideoReader, VideoWriter
@@ -183,7 +183,7 @@ def write_scene_video(result: MappingResult, rec: Recording, path: Path,
     assert result.scene_gaze is not None
     scene_xy = result.scene_gaze[["x", "y"]].to_numpy(np.float64)
     t0 = rec.frame_times[0]
-    with atomic_file(Path(path), ".part.mp4") as tmp, VideoReader(rec.video_path) as reader:
+    with owned_file(Path(path), "video", ".part.mp4") as tmp, VideoReader(rec.video_path) as reader:
         w, h = rec.size
         with VideoWriter(tmp, w - w % 2, h - h % 2, rec.frame_rate or 30.0) as out:
             for index, img in reader.frames(f0, f1, gray=False):
@@ -218,7 +218,7 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
                                    [0, cam.get("height", 2 * p[1, 2])]], np.float64))
     fps = float(result.run.get("frame_rate") or 30.0)
     history: list[Array] = []
-    with atomic_file(Path(path), ".part.mp4") as tmp:
+    with owned_file(Path(path), "video", ".part.mp4") as tmp:
         with VideoWriter(tmp, base.shape[1], base.shape[0], fps) as out:
             for k, index in enumerate(nums):
                 img = base.copy()
