@@ -99,3 +99,31 @@ def test_nearest_with_tolerance():
     idx = nearest(ft, np.array([-0.05, 0.4, 0.5, 0.6, 2.1, 3.2, 4.0]), tolerance=0.3)
     assert idx.tolist() == [0, -1, -1, -1, -1, 2, -1]
     assert nearest(ft, np.array([0.4, 0.5, 0.6, 2.1])).tolist() == [0, 0, 1, 2]
+
+
+def _neon_frame_times() -> np.ndarray:
+    """The Neon recording's first frame times (s from the first), or times like them: its
+    frame 1 comes 12.6 ms after frame 0, the rest 33.3 ms apart."""
+    from conftest import SHARED_DATA
+
+    path = SHARED_DATA / "neon_multipart" / "Neon Scene Camera v1 ps1.time"
+    if path.is_file():
+        ns = np.fromfile(path, "<u8")[:40].astype(np.int64)
+        return (ns - ns[0]) / 1e9
+    return np.r_[0.0, 0.0126 + np.arange(39) / 30]
+
+
+@pytest.mark.parametrize("times", ["neon", "jittered"])
+def test_writer_takes_any_increasing_frame_times(tmp_path, times):
+    rng = np.random.default_rng(3)
+    t = _neon_frame_times() if times == "neon" else np.cumsum(rng.uniform(0.002, 0.08, 40))
+    assert np.diff(t).min() < 1 / 30 / 2  # closer than half a frame interval somewhere
+    path = tmp_path / "irregular.mp4"
+    with VideoWriter(path, 96, 64, fps=30) as w:
+        for i, ti in enumerate(t):
+            w.write(_numbered(i), ti)
+    info = probe(path)
+    assert info.frame_count == len(t)
+    np.testing.assert_allclose(info.frame_times - info.frame_times[0], t - t[0], atol=1.5 / 90000)
+    with VideoReader(path) as r:
+        assert [_decode_number(img) for _, img in r.frames(0, len(t))] == list(range(len(t)))

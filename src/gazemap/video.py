@@ -192,12 +192,16 @@ class VideoWriter:
         stream: Any = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
         stream.width, stream.height = width, height
         stream.pix_fmt = "yuv420p"
-        stream.time_base = Fraction(1, 90000)
+        # the encoder counts time in the stream's units too: at 1/fps, frames closer than
+        # a frame interval (Neon's first two, 12.6 ms apart) got one time and the muxer
+        # refused the second
+        stream.time_base = stream.codec_context.time_base = Fraction(1, 90000)
         if codec == "libx264":
             stream.options = {"crf": str(crf), "preset": preset}
         self._stream = stream
         self._fps = fps
         self._count = 0
+        self._last_pts = 0
 
     def __enter__(self) -> VideoWriter:
         return self
@@ -209,7 +213,10 @@ class VideoWriter:
         fmt = "gray" if image.ndim == 2 else "bgr24"
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=fmt)
         t = self._count / self._fps if time is None else time
-        frame.pts = int(round(t * 90000))
+        pts = int(round(t * 90000))
+        if self._count and pts <= self._last_pts:  # times closer than the clock's tick
+            pts = self._last_pts + 1
+        frame.pts = self._last_pts = pts
         frame.time_base = Fraction(1, 90000)
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
