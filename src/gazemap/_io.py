@@ -26,12 +26,31 @@ def read_json(path: Path) -> Any:
         raise FormatError("not valid JSON", path) from None
 
 
-def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFrame:
+DELIMITERS = {",": "comma-separated", "\t": "tab-separated", ";": "semicolon-separated"}
+
+
+def sniff_delimiter(path: Path) -> str:
+    """The delimiter of a table: of comma, tab and semicolon, the one its header line
+    holds most of (a comma where it holds none)."""
+    try:
+        with path.open("r", encoding="utf-8", errors="replace") as fh:
+            header = fh.readline()
+    except OSError:
+        return ","
+    counts = {d: header.count(d) for d in DELIMITERS}
+    best = max(counts, key=lambda d: counts[d])
+    return best if counts[best] else ","
+
+
+def read_table(path: Path, required: Sequence[str], sep: str | None = ",") -> pd.DataFrame:
     """Read a delimited text table and check that ``required`` columns exist and are
     numeric (empty cells become NaN; callers check finiteness where it matters).  Errors
-    name the file, the column and the row."""
+    name the file, the column and the row.  ``sep=None``: the delimiter is found from the
+    header line (:func:`sniff_delimiter`) and named in errors."""
     if not path.is_file():
         raise MissingFileError("file not found", path)
+    sniffed = sep is None
+    sep = sniff_delimiter(path) if sep is None else sep
     try:
         df = pd.read_csv(path, sep=sep, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -42,7 +61,8 @@ def read_table(path: Path, required: Sequence[str], sep: str = ",") -> pd.DataFr
     missing = [c for c in required if c not in df.columns]
     if missing:
         found = ", ".join(df.columns[:12]) or "none"
-        raise FormatError(f"missing column(s) {', '.join(missing)} (found: {found})", path)
+        how = f"{DELIMITERS.get(sep, repr(sep))} " if sniffed else ""
+        raise FormatError(f"missing column(s) {', '.join(missing)} (found {how}columns: {found})", path)
     for col in required:
         values = pd.to_numeric(df[col], errors="coerce")
         bad = values.isna() & df[col].notna() & (df[col].astype(str).str.strip() != "")

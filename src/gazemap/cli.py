@@ -25,11 +25,13 @@ def _size(text: str) -> tuple[int, int]:
 
 def _generic_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("a gaze CSV beside a video, instead of a recording folder")
-    g.add_argument("--gaze", type=Path, help="gaze CSV")
+    g.add_argument("--gaze", type=Path, help="gaze table (comma-, tab- or semicolon-separated)")
     g.add_argument("--video", type=Path, help="scene video")
     g.add_argument("--camera", type=Path, help="camera.json (default: no distortion)")
     g.add_argument("--columns", default="time=timestamp,x=x,y=y",
-                   help="time=COL,x=COL,y=COL[,confidence=COL] (default time=timestamp,x=x,y=y)")
+                   help="time=COL,x=COL,y=COL[,confidence=COL][,frame=COL] (default "
+                   "time=timestamp,x=x,y=y); frame: the video frame number of each sample, which "
+                   "puts the gaze on the video clock (time may then be left out)")
     g.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s")
     g.add_argument("--coords", choices=("px", "normalized"), default="px")
     g.add_argument("--origin", choices=("top", "bottom"), default="top")
@@ -163,7 +165,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         "frame_rate_hz": "frame rate", "gaze_samples": "gaze samples", "gaze_rate_hz": "gaze rate",
         "low_confidence_share": "low confidence", "camera_model": "camera model",
         "device": "device", "format": "format", "clock": "clock",
-        "clock_offset_s": "gaze offset", "gaze_start_s": "gaze starts",
+        "clock_offset_s": "gaze offset", "gaze_start_s": "gaze starts", "gaze_file": "gaze file",
     }
     units = {"duration_s": " s", "frame_rate_hz": " Hz", "gaze_rate_hz": " Hz",
              "clock_offset_s": " s (shift applied to put gaze on the video clock)",
@@ -237,9 +239,12 @@ def _cmd_map(args: argparse.Namespace) -> int:
     from .mapping.cache import default_cache_dir
     from .ownership import check_folder
     from .progress import ProgressBar
+    from .recording import check_clock
     from .references import load_reference
 
     rec = _open(args)
+    _warn(rec)
+    check_clock(rec)  # before any work
     section = _section(rec, args)
     keep = _inputs(rec, args)
     names = [p.stem for p in args.reference] if args.reference else [f"keyframe_{args.keyframe}"]
@@ -268,6 +273,15 @@ def _cmd_map(args: argparse.Namespace) -> int:
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"), config=config)
     return _written(result, args, keep)
+
+
+def _warn(rec) -> None:
+    """Print what the reader warned of and what looks implausible, one line each."""
+    from .recording import describe
+
+    for problem in describe(rec)[1]:
+        if problem.kind in ("reader", "gaze_rate", "gaze_spread"):
+            print(f"gazemap: warning: {problem.message}", file=sys.stderr)
 
 
 def _inputs(rec, args: argparse.Namespace) -> list[Path]:

@@ -15,10 +15,21 @@ from numpy.typing import NDArray
 
 from .camera import CameraModel
 
-__all__ = ["Gaze", "Recording", "Problem", "describe", "LOW_CONFIDENCE"]
+__all__ = ["Gaze", "Recording", "Problem", "describe", "check_clock", "LOW_CONFIDENCE"]
 
 LOW_CONFIDENCE = 0.6
 """Confidence below which a sample counts as unreliable (Pupil Labs' guidance)."""
+GAZE_RATE_HZ = (1.0, 2000.0)
+"""Gaze rates outside this range (Hz) are implausible for an eye tracker: the times are
+most likely in another unit than the one they were read in."""
+GAZE_SPREAD_PX = 2.0
+"""Gaze that stays within this many pixels in x and in y over a whole recording is most
+likely normalized coordinates read as pixels (px)."""
+CLOCK_MEET = 0.5
+"""The gaze clock is taken not to meet the video's where less than this share of the
+samples falls within the video and their time span covers less than this share of it
+(share).  The second condition keeps a recording whose gaze runs on past a missing part of
+its video (a Neon recording whose later parts' videos are missing) from counting."""
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
@@ -196,6 +207,53 @@ def _video_problems(rec: Recording) -> list[Problem]:
     return out
 
 
+def _clock_problems(rec: Recording) -> list[Problem]:
+    """A gaze clock that does not meet the video's, with the offset that would line up
+    their starts."""
+    t = rec.gaze.timestamps
+    if len(t) == 0:
+        return []
+    ft, step = rec.frame_times, rec.frame_interval
+    within = float(np.mean((t >= ft[0] - step) & (t <= ft[-1] + step)))
+    overlap = max(0.0, min(t[-1], ft[-1] + step) - max(t[0], ft[0]))
+    if within >= CLOCK_MEET or overlap >= CLOCK_MEET * rec.duration:
+        return []
+    shift = float(ft[0] - t[0])
+    if rec.metadata.get("format") == "generic":
+        offset = float(rec.metadata.get("clock_offset_s", 0.0)) + shift
+        fix = f"--offset {offset:.3f} would line up their starts"
+    else:
+        fix = f"shifting the gaze by {shift:+.3f} s would line up their starts"
+    return [Problem("clock", f"{within:.0%} of gaze samples fall within the video: the gaze spans "
+                             f"{t[0] - ft[0]:.3f}..{t[-1] - ft[0]:.3f} s and the video 0.000.."
+                             f"{rec.duration:.3f} s from its first frame; the gaze seems to be on "
+                             f"another clock ({fix})")]
+
+
+def _plausibility_problems(rec: Recording) -> list[Problem]:
+    out = []
+    rate = rec.gaze_rate
+    if len(rec.gaze) > 2 and not GAZE_RATE_HZ[0] <= rate <= GAZE_RATE_HZ[1]:
+        out.append(Problem("gaze_rate", f"a gaze rate of {rate:.4g} Hz is implausible for an eye "
+                                        "tracker: are the times in another unit (--time-unit)?"))
+    xy = rec.gaze.xy[np.isfinite(rec.gaze.xy).all(axis=1)]
+    if len(xy) >= 10 and (np.ptp(xy, axis=0) < GAZE_SPREAD_PX).all():
+        out.append(Problem("gaze_spread", f"all gaze lies within {GAZE_SPREAD_PX:g} px (x "
+                                          f"{xy[:, 0].min():.3g}..{xy[:, 0].max():.3g}, y "
+                                          f"{xy[:, 1].min():.3g}..{xy[:, 1].max():.3g}): normalized "
+                                          "coordinates read as pixels (--coords normalized)?"))
+    return out
+
+
+def check_clock(rec: Recording) -> None:
+    """Raise :class:`~gazemap.errors.ConsistencyError`, naming the gaze file, where the
+    gaze clock does not meet the video's (see :data:`CLOCK_MEET`)."""
+    from .errors import ConsistencyError
+
+    for problem in _clock_problems(rec):
+        raise ConsistencyError(problem.message, rec.metadata.get("gaze_path"))
+
+
 def describe(rec: Recording) -> tuple[dict[str, Any], list[Problem]]:
     """Summary figures and every problem found in a recording."""
     g = rec.gaze
@@ -215,7 +273,10 @@ def describe(rec: Recording) -> tuple[dict[str, Any], list[Problem]]:
         "clock": rec.metadata.get("clock", "one clock for gaze and video"),
         "clock_offset_s": float(rec.metadata.get("clock_offset_s", 0.0)),
         "gaze_start_s": float(g.timestamps[0] - rec.frame_times[0]) if len(g) else float("nan"),
+        "gaze_file": str(rec.metadata.get("gaze_path", "")) + (
+            f" ({rec.metadata['gaze_table']})" if rec.metadata.get("gaze_table") else ""),
     }
     problems = [Problem("reader", str(w)) for w in rec.metadata.get("warnings", [])]
+    problems += _clock_problems(rec) + _plausibility_problems(rec)
     problems += _gap_problems(rec) + _coverage_problems(rec) + _video_problems(rec)
     return summary, problems

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ConfigError
-from ..recording import Recording
+from ..recording import Recording, check_clock
 from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, feature_name
 from ..video import VideoReader
 from .cache import digest, fingerprint_file
@@ -70,6 +70,7 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     ``raw_aois`` are ROIs with corners in raw pixels of the keyframe (as clicked on the
     video); ``frames`` = (first, stop) is the section, which must hold the keyframe.
     """
+    check_clock(recording)
     f0, f1 = frames if frames is not None else (0, recording.frame_count)
     if not 0 <= f0 < f1 <= recording.frame_count:
         raise ConfigError(f"section {f0}..{f1 - 1} is outside the video (0..{recording.frame_count - 1})")

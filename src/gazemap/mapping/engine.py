@@ -31,7 +31,7 @@ from .. import __version__
 from .._imaging import in_mask, inside
 from ..camera import RawLattice
 from ..errors import CancelledError, ConfigError
-from ..recording import LOW_CONFIDENCE, Recording
+from ..recording import LOW_CONFIDENCE, Recording, check_clock
 from ..references import Reference, load_reference
 from ..tracking.anchor import (
     LOST,
@@ -137,6 +137,7 @@ def map_recording(
     """
     if not references:
         raise ConfigError("at least one reference is needed")
+    check_clock(recording)
     loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
     names = [r.name for r in loaded]
     if len(set(names)) != len(names):

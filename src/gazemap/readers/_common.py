@@ -102,6 +102,7 @@ def assemble(video: Path, frame_times: np.ndarray, t: np.ndarray, xy: np.ndarray
         camera, scaled = fit_camera(given, info, camera_path or video)
         scaled_from = f"{given.width}x{given.height}" if scaled else None
     meta = dict(meta)
+    meta.setdefault("gaze_path", str(gaze_path))
     meta.update({
         "video_frame_count": info.frame_count,
         "video_duration": float(info.frame_times[-1] - info.frame_times[0]) + (

@@ -8,6 +8,11 @@ folder or a Pupil Player export (``exports/NNN``).
   from 0 in a trimmed export), else ``gaze.pldata`` of the recording (msgpack
   ``(topic, payload)`` pairs, payload a msgpack dict with ``timestamp``, ``norm_pos``,
   ``confidence``).  ``norm_pos`` has its origin bottom-left.
+- Post-hoc calibration keeps gaze only in Player exports: a recording folder without
+  gaze of its own reads its newest export (``exports/NNN`` with the highest number; give
+  the export folder to read another), and an export folder without a world video reads
+  the video and frame times of the recording two levels up.  Which export was read is
+  said in the recording's warnings.
 - Camera: ``world.intrinsics`` (msgpack, key ``"(W, H)"`` with ``camera_matrix``,
   ``dist_coefs``, ``cam_type`` fisheye or radial) in the folder or in the recording
   folder above an export.  Without it the video is treated as undistorted (warned).
@@ -25,7 +30,7 @@ import numpy as np
 
 from .._io import read_json, read_table
 from ..camera import CameraModel
-from ..errors import FormatError
+from ..errors import FormatError, MissingFileError
 from ..recording import Recording
 from ..video import probe
 from . import register
@@ -102,20 +107,54 @@ def _camera(path: Path | None, size: tuple[int, int]) -> CameraModel | None:
                               cam_type == "fisheye", path)
 
 
+def _has_world(folder: Path) -> bool:
+    return (any(folder.glob("world.*")) and
+            any((folder / n).is_file() for n in ("world_timestamps.npy", "world_timestamps.csv")))
+
+
+def _exports(folder: Path) -> list[Path]:
+    """A recording's Player exports that hold gaze, oldest first."""
+    found = [p.parent for p in (folder / "exports").glob("*/gaze_positions.csv")]
+    return sorted(found, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0,
+                                        p.name))
+
+
+def _sources(folder: Path) -> tuple[Path, Path, list[str]]:
+    """The folder holding the world video and its frame times, the gaze file, and notes
+    on where they were found (see the module docstring)."""
+    world = folder if _has_world(folder) else folder.parent.parent
+    if not _has_world(world):
+        raise MissingFileError("no world video with world_timestamps found here or in the "
+                               "recording two levels up", folder)
+    for name in ("gaze_positions.csv", "gaze.pldata"):
+        if (folder / name).is_file():
+            notes = [] if world == folder else [f"world video and frame times read from the recording "
+                                                f"{world}"]
+            return world, folder / name, notes
+    exports = _exports(folder)
+    if not exports:
+        raise MissingFileError("no gaze: neither gaze_positions.csv, gaze.pldata nor a Player "
+                               "export (exports/NNN/gaze_positions.csv)", folder)
+    newest = exports[-1]
+    return world, newest / "gaze_positions.csv", [
+        f"gaze read from Pupil Player export {newest.name} (the newest of {len(exports)}; give "
+        f"the export folder to read another)"]
+
+
 def read_pupil_core(folder: Path) -> Recording:
     folder = Path(folder)
-    video = find_video(folder, "world")
-    frame_times, _ = _frame_times(folder)
+    world, gaze_path, notes = _sources(folder)
+    video = find_video(world, "world")
+    frame_times, _ = _frame_times(world)
     info = probe(video)
     size = (info.width, info.height)
-    csv, pldata = folder / "gaze_positions.csv", folder / "gaze.pldata"
-    gaze_path = csv if csv.is_file() else pldata
-    t, nxy, conf = _csv_gaze(csv) if csv.is_file() else _pldata_gaze(pldata)
+    csv = gaze_path.suffix == ".csv"
+    t, nxy, conf = _csv_gaze(gaze_path) if csv else _pldata_gaze(gaze_path)
     xy = pixels_from_normalized(nxy[:, 0], nxy[:, 1], size, origin_bottom=True)
     cam_path = _intrinsics_path(folder)
     meta: dict[str, Any] = {"format": "pupil_core", "device": "Pupil Labs (Pupil Capture/Player)",
                             "root": str(folder), "clock": "Pupil time (s), gaze and video alike",
-                            "clock_offset_s": 0.0}
+                            "clock_offset_s": 0.0, "warnings": notes}
     info_json = folder / "info.player.json"
     if not info_json.is_file():
         info_json = folder.parent.parent / "info.player.json"
@@ -132,9 +171,12 @@ def read_pupil_core(folder: Path) -> Recording:
 class PupilCoreReader:
     @staticmethod
     def sniff(path: Path) -> bool:
-        return (path.is_dir() and any(path.glob("world.*"))
-                and any((path / n).is_file() for n in ("world_timestamps.npy", "world_timestamps.csv"))
-                and any((path / n).is_file() for n in ("gaze_positions.csv", "gaze.pldata")))
+        if not path.is_dir():
+            return False
+        gaze = any((path / n).is_file() for n in ("gaze_positions.csv", "gaze.pldata"))
+        if _has_world(path):
+            return gaze or bool(_exports(path))
+        return gaze and path.parent.name == "exports" and _has_world(path.parent.parent)
 
     @staticmethod
     def read(path: Path) -> Recording:
