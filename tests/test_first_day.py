@@ -3,6 +3,7 @@ video's, frame indices, implausible input, Pupil Player exports (issue 38, 3-5, 
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 
@@ -16,6 +17,7 @@ from gazemap.cli import main as cli
 from gazemap.errors import ConsistencyError, FormatError
 from gazemap.readers.generic import read_generic
 from gazemap.recording import check_clock, describe
+from gazemap.video import probe
 
 
 @pytest.fixture(scope="module")
@@ -154,3 +156,19 @@ def test_pupil_core_gaze_only_in_player_exports(native, tmp_path):
     old = open_recording(rec_dir / "exports" / "000")  # the export named, its video from above
     assert old.video_path == rec_dir / "world.mp4" and (old.gaze.confidence == 0.1).all()
     np.testing.assert_allclose(old.frame_times, rec.frame_times)
+
+
+def test_the_generic_route_is_read_again_by_later_commands(native, tmp_path, capsys):
+    gaze = _tsv(native, tmp_path / "gaze.tsv", clock_s=-3.0, unit=1e-3)  # ms on its own clock
+    ref = sorted((native.video_path.parent / "references").glob("*.png"))[0]
+    out = tmp_path / "out"
+    args = ["--gaze", str(gaze), "--video", str(native.video_path), "--columns",
+            "time=ts,x=gx,y=gy,confidence=q", "--time-unit", "ms", "--offset", "3"]
+    assert cli(["map", *args, "--reference", str(ref), "--out", str(out),
+                "--cache-dir", str(tmp_path / "c")]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["generic"] == {"gaze": str(gaze), "video": str(native.video_path), "camera": None,
+                              "columns": {"time": "ts", "x": "gx", "y": "gy", "confidence": "q"},
+                              "time_unit": "ms", "coords": "px", "origin": "top", "offset": 3.0}
+    assert cli(["video", str(out), "--kind", "scene"]) == 0
+    assert probe(out / "scene_video.mp4").frame_count == native.frame_count

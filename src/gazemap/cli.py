@@ -358,19 +358,15 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
-    from .errors import MissingFileError
     from .mapping import read_result
     from .progress import ProgressBar
-    from .readers import open_recording
+    from .readers import reopen
     from .viz import write_chain_video, write_reference_video, write_scene_video
 
     result = read_result(args.out)
     chain = result.run.get("method") == "chain"
     if args.kind in ("scene", "chain", "all"):
-        src = args.recording or Path(result.run.get("recording", ""))
-        if not src.exists():
-            raise MissingFileError("recording not found (give --recording)", src)
-        rec = open_recording(src, args.format)
+        rec = reopen(result.run, args.recording, args.format)
         if args.kind in ("scene", "all"):
             path = write_scene_video(result, rec, args.out / "scene_video.mp4", ProgressBar("scene video"))
             print(f"wrote {path}")

@@ -184,6 +184,7 @@ def finish(result: MappingResult, rec: Recording) -> None:
         "frame_rate": rec.frame_rate,
         "recording": str(Path(rec.metadata.get("root", rec.video_path.parent)).resolve()),
         "recording_format": rec.metadata.get("format", "unknown"),
+        "generic": rec.metadata.get("generic"),  # the gaze table route's options, to read it again
     })
     g = rec.gaze
     result.scene_gaze = pd.DataFrame({"timestamp": g.timestamps, "x": g.xy[:, 0], "y": g.xy[:, 1],

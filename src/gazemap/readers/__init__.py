@@ -13,7 +13,7 @@ from pathlib import Path
 from ..errors import FormatError, MissingFileError
 from ..recording import Recording
 
-__all__ = ["Reader", "register", "readers", "open_recording"]
+__all__ = ["Reader", "register", "readers", "open_recording", "reopen"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +60,20 @@ def open_recording(path: str | Path, format: str | None = None) -> Recording:
         if reader.sniff(path):
             return reader.read(path)
     raise FormatError(f"not a recording of any known format ({', '.join(sorted(found))})", path)
+
+
+def reopen(run: dict, recording: str | Path | None = None, format: str | None = None) -> Recording:
+    """The recording a mapping's ``run.json`` was made from: read again by the route it
+    was read by (a recording folder, or a gaze table beside a video with its options), or
+    from ``recording`` where given."""
+    if recording is not None:
+        return open_recording(recording, format)
+    if run.get("generic"):
+        from .generic import generic_from_run
+
+        return generic_from_run(run["generic"])
+    src = Path(run.get("recording", ""))
+    if not str(run.get("recording", "")) or not src.exists():
+        raise MissingFileError("recording not found (give --recording)", src)
+    known = run.get("recording_format")
+    return open_recording(src, known if known in readers() else None)
