@@ -172,3 +172,14 @@ def test_the_generic_route_is_read_again_by_later_commands(native, tmp_path, cap
                               "time_unit": "ms", "coords": "px", "origin": "top", "offset": 3.0}
     assert cli(["video", str(out), "--kind", "scene"]) == 0
     assert probe(out / "scene_video.mp4").frame_count == native.frame_count
+
+
+def test_aois_in_raw_frame_pixels_are_refused_with_reference_images(calm_rec, tmp_path, capsys):
+    ref = sorted((calm_rec / "references").glob("*.png"))[0]
+    aois = tmp_path / "rois.json"
+    aois.write_text(json.dumps({"space": "raw", "aois": [
+        {"name": "a", "reference": ref.stem, "corners": [[0, 0], [9, 0], [9, 9], [0, 9]]}]}))
+    assert cli(["map", str(calm_rec), "--reference", str(ref), "--aois", str(aois), "--out",
+                str(tmp_path / "o"), "--no-cache"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(aois) in err and "--keyframe" in err

@@ -12,7 +12,16 @@ import pytest
 
 from gazemap import open_recording
 from gazemap.errors import CancelledError, ConfigError, MissingFileError
-from gazemap.mapping import AOI, keyframe_planes, map_keyframe, map_recording, read_result, write_result
+from gazemap.mapping import (
+    AOI,
+    keyframe_planes,
+    load_aois,
+    map_keyframe,
+    map_recording,
+    read_result,
+    write_result,
+)
+from gazemap.mapping.keyframe import keyframe_aois
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
 from gazemap.tracking.homography import apply
@@ -260,6 +269,12 @@ def test_cli_keyframe_mode_reports_each_plane(render, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "planes located in: " in printed and all(a["name"] in printed for a in key["aois"])
     name = f"keyframe_{key['keyframe']}"
+    # the output's AOIs (undistorted keyframe pixels) read back as they were written
+    again = load_aois(out / "aois.json", [name])
+    assert [a["space"] for a in again] == ["reference"] * len(key["aois"])
+    _, back = keyframe_aois(open_recording(clip), key["keyframe"], again)
+    first = json.loads((out / "aois.json").read_text())["aois"]
+    np.testing.assert_array_equal([a.corners for a in back], [a["corners"] for a in first])
     written = {p.name for p in (out / name).iterdir()}
     assert {"gaze.csv", "homographies.csv", "planes.csv", "reference.png"} <= written
     assert cli(["report", str(out)]) == 0

@@ -235,8 +235,9 @@ def test_every_table_round_trips(tmp_path, mapped, fmt):
                                                                           na_values=[""])
         assert list(back.columns) == list(df.columns) and len(back) == len(df)
         num = df.select_dtypes("number").columns
-        np.testing.assert_allclose(back[num].to_numpy(float), df[num].to_numpy(float), rtol=1e-6,
-                                   atol=1e-6)
+        # full precision: a homography's h20, h21 (~1e-4) rounded to 6 decimals moved the
+        # corners by pixels
+        np.testing.assert_array_equal(back[num].to_numpy(float), df[num].to_numpy(float))
 
 
 # ----------------------------------------------------------------- heatmaps

@@ -235,6 +235,7 @@ def _count(text: str) -> int:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
+    from .errors import ConfigError
     from .mapping import AOI, MapConfig, load_aois, map_keyframe, map_recording, planned_files
     from .mapping.cache import default_cache_dir
     from .ownership import check_folder
@@ -268,8 +269,11 @@ def _cmd_map(args: argparse.Namespace) -> int:
                               progress=ProgressBar("mapping"), config=config)
         return _written(result, args, keep)
     refs = [load_reference(p) for p in args.reference]
-    aois = [AOI(a["name"], a["reference"], a["corners"])
-            for a in load_aois(args.aois, [r.name for r in refs])] if args.aois else []
+    entries = load_aois(args.aois, [r.name for r in refs]) if args.aois else []
+    if any(a.get("space") == "raw" for a in entries):
+        raise ConfigError("holds AOIs in raw scene-frame pixels (a keyframe's): use it with "
+                          "--keyframe, or give corners on the reference images", args.aois)
+    aois = [AOI(a["name"], a["reference"], a["corners"]) for a in entries]
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"), config=config)
     return _written(result, args, keep)

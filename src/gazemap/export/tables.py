@@ -39,7 +39,7 @@ def write_tables(tables: dict[str, pd.DataFrame], folder: Path, fmt: str) -> lis
         path = Path(folder) / f"{name}.{fmt}"
         with owned_file(path, "export") as tmp:
             if fmt == "csv":
-                df.to_csv(tmp, index=False, float_format="%.6f")
+                df.to_csv(tmp, index=False)  # full precision: each value as it round-trips
             else:
                 df.to_parquet(tmp, index=False)
         paths.append(path)

@@ -19,7 +19,10 @@ from numpy.typing import NDArray
 
 from ..errors import FormatError, MissingFileError
 
-__all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref"]
+__all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref", "AOI_SPACES"]
+
+AOI_SPACES = ("reference", "raw")
+"""What an AOIs file's corners are in: reference pixels, or raw scene-frame pixels."""
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
@@ -82,7 +85,12 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
     where given, plane (keyframe mode: AOIs naming the same plane are registered as one).
 
     ``reference`` may be left out when there is one reference.  Corners are checked
-    here for shape; their space (reference or raw keyframe pixels) is the caller's.
+    here for shape.  Their space is the file's ``"space"`` (or an entry's own):
+    ``"reference"``, pixels of the reference image (gazemap's outputs say so, keyframe
+    mode's in undistorted keyframe pixels), or ``"raw"``, raw pixels of the scene frame (a
+    keyframe's ROIs as clicked on the video); where neither is given it is the caller's
+    (reference pixels with reference images, raw pixels with a keyframe).  Each entry
+    comes back with its ``space`` where known.
     """
     path = Path(path)
     if not path.is_file():
@@ -94,6 +102,7 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
     items = data.get("aois") if isinstance(data, dict) else None
     if not isinstance(items, list) or not items:
         raise FormatError('expected {"aois": [{"name": ..., "corners": [[x, y] x 4]}]}', path)
+    space = data.get("space")
     out = []
     for i, item in enumerate(items):
         name = item.get("name") if isinstance(item, dict) else None
@@ -112,6 +121,12 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
             raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
                               "order top-left, top-right, bottom-right, bottom-left", path)
         entry = {"name": str(name), "reference": ref, "corners": corners}
+        where = item.get("space", space)
+        if where is not None:
+            if where not in AOI_SPACES:
+                raise FormatError(f"AOI {name!r}: space must be one of {', '.join(AOI_SPACES)}, "
+                                  f"not {where!r}", path)
+            entry["space"] = where
         if item.get("plane") is not None:
             if not isinstance(item["plane"], str) or not item["plane"]:
                 raise FormatError(f"AOI {name!r}: plane must be a name (text)", path)

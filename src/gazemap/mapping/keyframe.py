@@ -57,12 +57,16 @@ class KeyframePlanes:
 def keyframe_aois(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | None,
                   config: MapConfig = MapConfig()) -> tuple[Reference, list[AOI]]:
     """The undistorted keyframe as the reference and the AOI corners clicked on the raw
-    keyframe undistorted into it (the whole keyframe as one AOI without any)."""
+    keyframe undistorted into it (the whole keyframe as one AOI without any).  AOIs whose
+    ``space`` is ``"reference"`` (a mapping's own aois.json) are in undistorted keyframe
+    pixels already."""
     p = rec.camera.undistorted_camera_matrix(config.balance)
     key = keyframe_reference(rec, frame, p)
     aois = []
     for a in raw_aois or []:
-        corners = rec.camera.undistorted_from_raw(np.asarray(a["corners"], np.float64), p)
+        corners = np.asarray(a["corners"], np.float64)
+        if a.get("space") != "reference":
+            corners = rec.camera.undistorted_from_raw(corners, p)
         if not np.isfinite(corners).all():
             raise ConfigError(f"AOI {a['name']!r} has corners outside the lens model's range")
         aois.append(AOI(a["name"], key.name, corners))

@@ -11,7 +11,8 @@ one back.
     <reference>/reference.png     the reference image
     <reference>/planes.csv        keyframe mode: plane, then the columns of homographies.csv,
                                   for each plane (ROI) of the keyframe
-    aois.json                     the AOIs used, in reference pixels
+    aois.json                     the AOIs used, in reference pixels (``"space": "reference"``;
+                                  keyframe mode: undistorted keyframe pixels)
     run.json                      parameters, versions, timings, counts per status, camera
 
 The folder is written under a temporary name and renamed when complete; into an
@@ -70,8 +71,8 @@ def write_result(result: MappingResult, out: Path, force: bool = False,
             cv2.imwrite(str(folder / "reference.png"), ref.image)
             if ref.name in result.planes:
                 result.planes[ref.name].to_csv(folder / "planes.csv", index=False, float_format="%.10g")
-        aois = {"aois": [{"name": a.name, "reference": a.reference,
-                          "corners": a.corners.round(4).tolist()} for a in result.aois]}
+        aois = {"space": "reference", "aois": [{"name": a.name, "reference": a.reference,
+                                                "corners": a.corners.tolist()} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
         run = {**result.run, "timings": {**result.run.get("timings", {}),
                                          "write_s": time.perf_counter() - t}}
