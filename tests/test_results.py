@@ -178,6 +178,7 @@ def test_evaluation_reproduces_the_thesis_figures():
     ("aoi,start,end\nA,2,1\n", "end before start in data row 1"),
     ("aoi,start,end\nA,x,1\n", "column 'start' is not numeric in data row 1"),
     ("start,end\n1,2\n", "missing column aoi"),
+    ("aoi,start,end\nA,0,0.1\nAA,0,1\n", "unknown AOI(s) 'AA' (data row 2); the mapping's AOIs are A, B"),
 ])
 def test_bad_annotations_give_one_line(tmp_path, capsys, text, problem):
     out = write_result(_hand_result_with_tables(), tmp_path / "o")
@@ -186,6 +187,16 @@ def test_bad_annotations_give_one_line(tmp_path, capsys, text, problem):
     assert cli(["evaluate", str(out), "--annotations", str(ann)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and str(ann) in err and problem in err
+
+
+def test_annotations_outside_the_mapping_are_warned(tmp_path, capsys):
+    out = write_result(_hand_result_with_tables(), tmp_path / "o")
+    ann = tmp_path / "ann.csv"
+    ann.write_text("aoi,start,end\nA,0,0.15\nB,5,6\n")
+    assert cli(["evaluate", str(out), "--annotations", str(ann)]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "warning" in err and "data row 2 (5..6 s)" in err
+    assert "outside the mapped section (0..0.9 s)" in err
 
 
 def _hand_result_with_tables() -> MappingResult:

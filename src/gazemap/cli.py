@@ -403,10 +403,13 @@ def _cmd_heatmap(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import json
 
-    from .analysis import evaluate, read_annotations
+    from .analysis import check_annotations, evaluate, read_annotations
     from .mapping import read_result
 
-    table = evaluate(read_result(args.out), read_annotations(args.annotations), args.unit, args.frames)
+    result, annotations = read_result(args.out), read_annotations(args.annotations)
+    for warning in check_annotations(result, annotations, args.frames):
+        print(f"gazemap: warning: {warning}", file=sys.stderr)
+    table = evaluate(result, annotations, args.unit, args.frames)
     if args.json:
         print(json.dumps(json.loads(table.to_json(orient="records")), indent=2))
         return 0

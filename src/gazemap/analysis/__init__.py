@@ -10,11 +10,11 @@ import pandas as pd
 from ..camera import CameraModel
 from ..mapping.engine import MappingResult
 from ..ownership import owned_file
-from .evaluate import evaluate, read_annotations
+from .evaluate import check_annotations, evaluate, read_annotations
 from .fixations import FixationConfig, detect_fixations
 from .metrics import MetricsConfig, aoi_metrics, visits
 
-__all__ = ["AnalysisConfig", "Analysis", "analyze", "write_analysis", "evaluate",
+__all__ = ["AnalysisConfig", "Analysis", "analyze", "write_analysis", "evaluate", "check_annotations",
            "read_annotations", "FixationConfig", "MetricsConfig", "detect_fixations",
            "aoi_metrics", "visits", "camera_of"]
 

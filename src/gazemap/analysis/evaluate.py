@@ -26,11 +26,11 @@ import numpy as np
 import pandas as pd
 
 from .._io import read_table, text
-from ..errors import FormatError
+from ..errors import ConsistencyError, FormatError
 from ..mapping.engine import MappingResult
 from ..recording import LOW_CONFIDENCE
 
-__all__ = ["read_annotations", "evaluate", "EVALUATION_COLUMNS"]
+__all__ = ["read_annotations", "check_annotations", "evaluate", "EVALUATION_COLUMNS"]
 
 EVALUATION_COLUMNS = ["aoi", "tp", "fp", "fn", "tn", "precision", "recall", "true_negative_rate",
                       "balanced_accuracy", "predicted_positive_rate"]
@@ -51,7 +51,34 @@ def read_annotations(path: str | Path) -> pd.DataFrame:
     df["aoi"] = text(df["aoi"]).str.strip()
     if (df["aoi"] == "").any():
         raise FormatError(f"empty aoi name in data row {int(np.argmax(df['aoi'] == '')) + 1}", path)
-    return df[["aoi", "start", "end"]]
+    out = df[["aoi", "start", "end"]].copy()
+    out.attrs["path"] = str(path)
+    return out
+
+
+def check_annotations(result: MappingResult, annotations: pd.DataFrame, frames: bool = False) -> list[str]:
+    """Raise :class:`~gazemap.errors.ConsistencyError` where an annotation names an AOI
+    the mapping does not have (a typo would score recall 0 without a word); return a
+    warning for each annotation that lies outside the mapped section."""
+    path = annotations.attrs.get("path")
+    known = {a.name for a in result.aois}
+    unknown = sorted(set(annotations["aoi"]) - known)
+    if unknown:
+        rows = [int(np.argmax(annotations["aoi"].to_numpy() == u)) + 1 for u in unknown]
+        raise ConsistencyError(
+            "unknown AOI(s) " + ", ".join(f"{u!r} (data row {r})" for u, r in zip(unknown, rows, strict=True))
+            + f"; the mapping's AOIs are {', '.join(sorted(known))}", path)
+    hom = next(iter(result.homographies.values()))
+    t0 = float(result.run.get("first_frame_time", hom["timestamp"].iloc[0]))
+    span = (hom["frame"].iloc[0], hom["frame"].iloc[-1]) if frames else (
+        hom["timestamp"].iloc[0] - t0, hom["timestamp"].iloc[-1] - t0)
+    unit = "frames" if frames else "s"
+    out = []
+    for k, (start, end) in enumerate(zip(annotations["start"], annotations["end"], strict=True)):
+        if end < span[0] or start > span[1]:
+            out.append(f"{path or 'annotations'}: data row {k + 1} ({start:g}..{end:g} {unit}) lies "
+                       f"outside the mapped section ({span[0]:g}..{span[1]:g} {unit}) and counts nowhere")
+    return out
 
 
 def _units(result: MappingResult, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -97,6 +124,7 @@ def evaluate(result: MappingResult, annotations: pd.DataFrame, unit: str = "fram
     """The evaluation table: one row per AOI (mapped or annotated) and ``overall``."""
     if unit not in ("frame", "sample"):
         raise ValueError(f"unit must be 'frame' or 'sample', not {unit!r}")
+    check_annotations(result, annotations, frames)
     frame_no, times, pred = _units(result, unit)
     names = list(dict.fromkeys([a.name for a in result.aois] + list(annotations["aoi"])))
     rows = []
