@@ -4,10 +4,12 @@ import json
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 
+from gazemap.analysis import aoi_metrics
 from gazemap.errors import FormatError
-from gazemap.mapping.aoi import AOI, load_aois, whole_image_aoi
+from gazemap.mapping.aoi import AOI, assign, hit_table, load_aois, whole_image_aoi
 from gazemap.mapping.engine import _located_positions, _near
 from gazemap.references import Reference
 from gazemap.tracking.homography import apply, estimate, inverse, plausible
@@ -266,3 +268,40 @@ def test_gaze_is_mapped_through_the_corners_of_the_region_the_homographies_are_m
             (100, 100), 3.0)
     assert np.hypot(*(_located_positions(*args, region)[0] - truth)) < 0.01
     assert np.hypot(*(_located_positions(*args)[0] - truth)) > 0.03
+
+
+def _nested_gaze() -> tuple[list[AOI], pd.DataFrame]:
+    """A painting (outer, listed first) with a detail inside it, on reference r; samples
+    in the detail, in the painting only, off both, and one not mapped."""
+    painting = AOI("painting", "r", [[0, 0], [100, 0], [100, 100], [0, 100]])
+    detail = AOI("detail", "r", [[20, 20], [60, 20], [60, 60], [20, 60]])
+    xy = np.array([[40, 40], [40, 40], [80, 80], [150, 50], [40, 40]], np.float64)
+    gaze = pd.DataFrame({"timestamp": np.arange(5) / 10, "frame": np.arange(5),
+                         "status": ["mapped"] * 4 + ["occluded"], "reference": "r",
+                         "ref_x": xy[:, 0], "ref_y": xy[:, 1], "confidence": 1.0})
+    return [painting, detail], gaze
+
+
+def test_nested_aois_each_get_their_hits_and_the_sample_the_innermost():
+    aois, gaze = _nested_gaze()
+    name, uv = assign(aois, gaze["reference"].to_numpy(object), gaze[["ref_x", "ref_y"]].to_numpy(),
+                      (gaze["status"] == "mapped").to_numpy())
+    assert list(name) == ["detail", "detail", "painting", "", ""]
+    np.testing.assert_allclose(uv[:3], [[0.5, 0.5], [0.5, 0.5], [0.8, 0.8]])
+    hits = hit_table(aois, gaze)
+    assert list(zip(hits["sample"], hits["aoi"], strict=True)) == [
+        (0, "painting"), (0, "detail"), (1, "painting"), (1, "detail"), (2, "painting")]
+    np.testing.assert_allclose(hits["aoi_x"], [0.4, 0.5, 0.4, 0.5, 0.8])
+    assert aois[0].holds(aois[1]) and not aois[1].holds(aois[0])
+    assert aois[0].area == 10000 and aois[1].area == 1600
+
+
+def test_metrics_count_a_nested_aoi_in_the_aoi_around_it():
+    aois, gaze = _nested_gaze()
+    gaze["aoi"] = ["detail", "detail", "painting", "", ""]
+    fix = pd.DataFrame({"onset": [0.0, 0.2], "duration": [0.1, 0.05], "aoi": ["detail", "painting"]})
+    m = aoi_metrics(gaze, fix, [("painting", "r"), ("detail", "r")], 0.0, hits=hit_table(aois, gaze),
+                    held={"painting": {"detail"}, "detail": set()}).set_index("aoi")
+    assert m.loc["painting", "dwell_time"] == pytest.approx(0.3) and m.loc["painting", "visits"] == 1
+    assert m.loc["detail", "dwell_time"] == pytest.approx(0.2)
+    assert (m.loc["painting", "fixation_count"], m.loc["detail", "fixation_count"]) == (2, 1)

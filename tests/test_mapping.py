@@ -89,6 +89,8 @@ def test_outputs_and_round_trip(tmp_path, mapped):
     again = read_result(out)
     pd.testing.assert_frame_equal(again.gaze, result.gaze, check_dtype=False, atol=1e-6)
     pd.testing.assert_frame_equal(again.scene_gaze, result.scene_gaze, check_dtype=False, atol=1e-6)
+    assert again.aoi_hits is not None and len(again.aoi_hits) == (result.gaze["aoi"] != "").sum()
+    pd.testing.assert_frame_equal(again.hits(), result.hits(), check_dtype=False, atol=1e-6)
     for r in refs:
         np.testing.assert_array_equal(again.references[[x.name for x in again.references]
                                                        .index(r.name)].image, r.image)

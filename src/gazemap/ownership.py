@@ -39,7 +39,7 @@ MANIFEST = ".gazemap.json"
 _LOCK = threading.Lock()  # manifests are read, changed and rewritten under it
 
 # what outputs of gazemap before manifests held, by the file that marks them
-_LEGACY_MAP = ("gaze.csv", "scene_gaze.csv", "aois.json", "run.json")
+_LEGACY_MAP = ("gaze.csv", "scene_gaze.csv", "aoi_hits.csv", "aois.json", "run.json")
 _LEGACY_REF = ("gaze.csv", "homographies.csv", "reference.png", "planes.csv")
 _LEGACY_SYNTH = ("scene.mp4", "scene_timestamps.csv", "gaze.csv", "camera.json", "meta.json")
 

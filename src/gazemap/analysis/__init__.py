@@ -45,8 +45,9 @@ def analyze(result: MappingResult, config: AnalysisConfig = AnalysisConfig()) ->
     hom = next(iter(result.homographies.values()), None)
     if hom is not None and len(hom):
         start = float(hom["timestamp"].iloc[0])
+    held = {a.name: {b.name for b in result.aois if b is not a and a.holds(b)} for a in result.aois}
     metrics = aoi_metrics(result.gaze, fx, [(a.name, a.reference) for a in result.aois], start,
-                          config.metrics)
+                          config.metrics, result.hits(), held)
     return Analysis(fx, metrics)
 
 

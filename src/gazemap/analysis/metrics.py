@@ -4,7 +4,8 @@ Definitions (times in seconds; the section is the part of the recording that was
 mapped, from its first frame):
 
 visit
-    A run of consecutive gaze samples that hit the AOI.  Samples of low confidence
+    A run of consecutive gaze samples that hit the AOI (every sample inside it, also
+    where it lies inside a nested AOI too).  Samples of low confidence
     (blinks) for at most ``MetricsConfig.visit_gap_s`` do not end a visit; any other
     sample does (another AOI, off all AOIs, reference not located, occluded).  A visit
     lasts from its first hit to its last hit plus one sample interval (the median
@@ -16,7 +17,8 @@ visit
 ``visits``, ``revisits``
     Number of visits; visits after the first.
 ``fixation_count``, ``total_fixation_duration``, ``mean_fixation_duration``
-    Over fixations whose AOI (the AOI of most of their mapped samples) is this one.
+    Over fixations whose AOI (the AOI of most of their mapped samples) is this one or
+    one that lies inside it.
 ``time_to_first_fixation``
     Onset of the first such fixation, from the section's start.
 ``first_fixation_duration``
@@ -49,10 +51,12 @@ def _step(t: np.ndarray) -> float:
     return float(np.median(d)) if d.size else 0.0
 
 
-def visits(gaze: pd.DataFrame, aoi: str, config: MetricsConfig = MetricsConfig()) -> pd.DataFrame:
-    """The visits of one AOI: ``start``, ``end``, ``duration`` (see module docs)."""
+def visits(gaze: pd.DataFrame, aoi: str, config: MetricsConfig = MetricsConfig(),
+           hit: np.ndarray | None = None) -> pd.DataFrame:
+    """The visits of one AOI: ``start``, ``end``, ``duration`` (see module docs).
+    ``hit``: which samples lie in the AOI (default: those whose ``aoi`` it is)."""
     t = gaze["timestamp"].to_numpy(np.float64)
-    hit = (gaze["aoi"] == aoi).to_numpy()
+    hit = (gaze["aoi"] == aoi).to_numpy() if hit is None else np.asarray(hit, bool)
     neutral = (gaze["status"] == "low_confidence").to_numpy()
     step = _step(t)
     out: list[tuple[float, float]] = []
@@ -82,14 +86,25 @@ def _section(gaze: pd.DataFrame, start: float | None) -> tuple[float, float]:
 
 def aoi_metrics(gaze: pd.DataFrame, fixations: pd.DataFrame | None, aois: list[tuple[str, str]],
                 section_start: float | None = None,
-                config: MetricsConfig = MetricsConfig()) -> pd.DataFrame:
-    """One row per AOI (``aois`` as (name, reference) pairs); columns :data:`METRIC_COLUMNS`."""
+                config: MetricsConfig = MetricsConfig(), hits: pd.DataFrame | None = None,
+                held: dict[str, set[str]] | None = None) -> pd.DataFrame:
+    """One row per AOI (``aois`` as (name, reference) pairs); columns :data:`METRIC_COLUMNS`.
+
+    ``hits`` (:func:`~gazemap.mapping.aoi.hit_table`) gives each AOI all samples inside
+    it, where nested AOIs overlap; without it a sample hits only its ``aoi``.  ``held``:
+    per AOI the AOIs inside it, whose fixations are its too (a fixation's ``aoi`` is the
+    innermost)."""
     t0, length = _section(gaze, section_start)
     rows = []
     none = pd.DataFrame({"onset": [], "duration": []})  # no fixations given
     for name, ref in aois:
-        v = visits(gaze, name, config)
-        fx = fixations[fixations["aoi"] == name] if fixations is not None else none
+        hit = None
+        if hits is not None:
+            hit = np.zeros(len(gaze), bool)
+            hit[hits.loc[hits["aoi"] == name, "sample"].to_numpy(np.int64)] = True
+        v = visits(gaze, name, config, hit)
+        mine = {name} | (held or {}).get(name, set())
+        fx = fixations[fixations["aoi"].isin(mine)] if fixations is not None else none
         n_fix = len(fx)
         first = fx.iloc[0] if n_fix else None
         rows.append({

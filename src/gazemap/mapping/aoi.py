@@ -4,6 +4,11 @@ AOI coordinates follow the thesis: the perspective transform from the AOI's corn
 (top-left, top-right, bottom-right, bottom-left) to the unit square; (0, 0) is the
 top-left corner, (1, 1) the bottom-right, and a point is inside when both are in
 [0, 1].  For a whole-image AOI that is ``u = (x + 0.5) / width``.
+
+AOIs may overlap or nest (a detail inside a painting).  Every AOI gets all of its hits
+(:func:`hit_table`: one row per sample and AOI it lies in, written as ``aoi_hits.csv``),
+and the one ``aoi`` of a sample in ``gaze.csv`` is the innermost of them: the smallest
+in area, the first listed among equals (:func:`assign`).
 """
 
 from __future__ import annotations
@@ -15,11 +20,15 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
 from ..errors import FormatError, MissingFileError
 
-__all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref", "AOI_SPACES"]
+__all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref", "AOI_SPACES", "assign", "hit_table",
+           "HIT_COLUMNS"]
+
+HIT_COLUMNS = ["sample", "timestamp", "aoi", "reference", "aoi_x", "aoi_y"]
 
 AOI_SPACES = ("reference", "raw")
 """What an AOIs file's corners are in: reference pixels, or raw scene-frame pixels."""
@@ -72,6 +81,62 @@ class AOI:
     def inside(uv: Array) -> NDArray[np.bool_]:
         with np.errstate(invalid="ignore"):
             return np.all((uv >= 0) & (uv <= 1), axis=1)
+
+    @property
+    def area(self) -> float:
+        """Area in reference pixels (shoelace formula)."""
+        x, y = self.corners[:, 0], self.corners[:, 1]
+        return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2)
+
+    def holds(self, other: AOI) -> bool:
+        """Whether ``other`` lies inside this AOI (on the same reference)."""
+        return other.reference == self.reference and bool(AOI.inside(self.coords(other.corners)).all())
+
+
+def _hits(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
+          eligible: NDArray[np.bool_]) -> list[tuple[NDArray[np.intp], Array]]:
+    """Per AOI: the samples inside it and their AOI coordinates."""
+    out = []
+    for a in aois:
+        idx = np.flatnonzero(eligible & (ref_name == a.reference))
+        uv = a.coords(ref_xy[idx]) if idx.size else np.zeros((0, 2))
+        hit = AOI.inside(uv)
+        out.append((idx[hit], uv[hit]))
+    return out
+
+
+def assign(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
+           eligible: NDArray[np.bool_]) -> tuple[NDArray[Any], Array]:
+    """Each sample's AOI (the innermost it lies in; "" for none) and its coordinates in
+    it, from the samples' reference names (N,) and positions (N, 2); only ``eligible``
+    samples hit anything."""
+    n = len(ref_name)
+    name = np.full(n, "", dtype=object)
+    uv_out = np.full((n, 2), np.nan)
+    area = np.full(n, np.inf)
+    for a, (idx, uv) in zip(aois, _hits(aois, ref_name, ref_xy, eligible), strict=True):
+        smaller = a.area < area[idx]
+        idx, uv = idx[smaller], uv[smaller]
+        name[idx], uv_out[idx], area[idx] = a.name, uv, a.area
+    return name, uv_out
+
+
+def hit_table(aois: list[AOI], gaze: pd.DataFrame) -> pd.DataFrame:
+    """Every AOI's hits in a mapping's gaze table: one row per mapped sample and AOI it
+    lies in (``sample``: the row of ``gaze``), columns :data:`HIT_COLUMNS`, in sample
+    order and the AOIs' order."""
+    ref_name = gaze["reference"].to_numpy(dtype=object)
+    ref_xy = gaze[["ref_x", "ref_y"]].to_numpy(np.float64)
+    eligible = (gaze["status"] == "mapped").to_numpy()
+    t = gaze["timestamp"].to_numpy(np.float64)
+    parts = [pd.DataFrame({"sample": idx, "timestamp": t[idx], "aoi": a.name, "reference": a.reference,
+                           "aoi_x": uv[:, 0], "aoi_y": uv[:, 1], "_order": k})
+             for k, (a, (idx, uv)) in enumerate(zip(aois, _hits(aois, ref_name, ref_xy, eligible),
+                                                    strict=True))]
+    if not parts:
+        return pd.DataFrame(columns=HIT_COLUMNS)
+    table = pd.concat(parts, ignore_index=True).sort_values(["sample", "_order"], kind="stable")
+    return table[HIT_COLUMNS].reset_index(drop=True)
 
 
 def whole_image_aoi(name: str, width: int, height: int) -> AOI:

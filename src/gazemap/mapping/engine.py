@@ -45,7 +45,7 @@ from ..tracking.anchor import (
 from ..tracking.config import TrackerConfig
 from ..tracking.homography import apply, image_corners, inverse
 from ..video import VideoReader, bracket, nearest
-from .aoi import AOI, whole_image_aoi
+from .aoi import AOI, assign, hit_table, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
 from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
 
@@ -114,6 +114,13 @@ class MappingResult:
     planes: dict[str, pd.DataFrame] = field(default_factory=dict)
     """Keyframe mode: per reference, the homographies of each of its planes (the table of
     ``homographies`` with a first column ``plane``, one row per plane and frame)."""
+    aoi_hits: pd.DataFrame | None = None
+    """Every AOI's hits (:func:`~gazemap.mapping.aoi.hit_table`), as read from an output
+    folder; None: computed from ``gaze`` and ``aois`` where asked for (:meth:`hits`)."""
+
+    def hits(self) -> pd.DataFrame:
+        """Every AOI's hits: one row per mapped sample and AOI it lies in."""
+        return self.aoi_hits if self.aoi_hits is not None else hit_table(self.aois, self.gaze)
 
 
 # ---------------------------------------------------------------------------- main entry
@@ -693,7 +700,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     st[(chosen >= 0) & occluded] = "occluded"
     st[low] = "low_confidence"
     st[~in_section] = "outside_video"
-    aoi_name, aoi_uv = _aoi_hits(aois, ref_name, ref_xy, st == "mapped")
+    aoi_name, aoi_uv = assign(aois, ref_name, ref_xy, st == "mapped")
     gaze = pd.DataFrame({
         "timestamp": t, "frame": np.where(in_section, near, -1), "status": st,
         "aoi": aoi_name, "aoi_x": aoi_uv[:, 0], "aoi_y": aoi_uv[:, 1],
@@ -709,23 +716,6 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     run = {"status_counts": counts, "share_of_frames_located": located,
            "registrations": {r.name: int((status[r.name] == REGISTERED).sum()) for r in references}}
     return MappingResult(gaze, per_ref, homs, references, aois, run)
-
-
-def _aoi_hits(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
-              eligible: NDArray[np.bool_]) -> tuple[NDArray[Any], Array]:
-    n = len(ref_name)
-    name = np.full(n, "", dtype=object)
-    uv_out = np.full((n, 2), np.nan)
-    for a in aois:
-        m = eligible & (ref_name == a.reference) & (name == "")
-        if not m.any():
-            continue
-        uv = a.coords(ref_xy[m])
-        hit = AOI.inside(uv)
-        idx = np.nonzero(m)[0][hit]
-        name[idx] = a.name
-        uv_out[idx] = uv[hit]
-    return name, uv_out
 
 
 def _homography_table(rec: Recording, f0: int, hs: Array, status: NDArray[np.int8],

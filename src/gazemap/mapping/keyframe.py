@@ -64,7 +64,7 @@ def keyframe_aois(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | N
     key = keyframe_reference(rec, frame, p)
     aois = []
     for a in raw_aois or []:
-        corners = np.asarray(a["corners"], np.float64)
+        corners: Array = np.asarray(a["corners"], np.float64)
         if a.get("space") != "reference":
             corners = rec.camera.undistorted_from_raw(corners, p)
         if not np.isfinite(corners).all():

@@ -5,6 +5,8 @@ one back.
 
     gaze.csv                      one row per input gaze sample, in input order
     scene_gaze.csv                the input gaze: timestamp, x, y (raw scene pixels), confidence
+    aoi_hits.csv                  every AOI's hits: sample (row of gaze.csv), timestamp, aoi,
+                                  reference, aoi_x, aoi_y (nested AOIs each get theirs)
     <reference>/gaze.csv          timestamp, frame, visible, x, y (reference pixels)
     <reference>/homographies.csv  frame, timestamp, status, inliers, h00..h22
                                   (undistorted scene pixels -> reference pixels)
@@ -35,7 +37,7 @@ from .._io import read_json, read_table, text
 from ..errors import FormatError, MissingFileError
 from ..ownership import owned_dir
 from ..references import Reference
-from .aoi import AOI
+from .aoi import AOI, HIT_COLUMNS
 from .engine import MappingResult
 
 __all__ = ["write_result", "read_result", "planned_files"]
@@ -46,7 +48,7 @@ GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "refere
 
 def planned_files(references: Iterable[str]) -> list[str]:
     """The files (relative paths) a mapping onto ``references`` writes, but planes.csv."""
-    return ["gaze.csv", "scene_gaze.csv", "aois.json", "run.json"] + [
+    return ["gaze.csv", "scene_gaze.csv", "aoi_hits.csv", "aois.json", "run.json"] + [
         f"{r}/{n}" for r in references for n in ("gaze.csv", "homographies.csv", "reference.png")]
 
 
@@ -71,6 +73,7 @@ def write_result(result: MappingResult, out: Path, force: bool = False,
             cv2.imwrite(str(folder / "reference.png"), ref.image)
             if ref.name in result.planes:
                 result.planes[ref.name].to_csv(folder / "planes.csv", index=False, float_format="%.10g")
+        result.hits().to_csv(tmp / "aoi_hits.csv", index=False, float_format="%.6f")
         aois = {"space": "reference", "aois": [{"name": a.name, "reference": a.reference,
                                                 "corners": a.corners.tolist()} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
@@ -130,4 +133,11 @@ def read_result(out: str | Path) -> MappingResult:
                 for a in aoi_data]
     except (KeyError, TypeError, ValueError) as exc:
         raise FormatError(f"bad AOI entry ({exc})", out / "aois.json") from None
-    return MappingResult(gaze, per_ref, homs, refs, aois, run, scene, planes)
+    hits = None
+    if (out / "aoi_hits.csv").is_file():
+        hits = read_table(out / "aoi_hits.csv", ["sample", "timestamp", "aoi_x", "aoi_y"])
+        for col in ("aoi", "reference"):
+            hits[col] = text(hits[col])
+        hits["sample"] = hits["sample"].astype(np.int64)
+        hits = hits[HIT_COLUMNS]
+    return MappingResult(gaze, per_ref, homs, refs, aois, run, scene, planes, hits)

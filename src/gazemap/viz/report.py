@@ -79,8 +79,13 @@ def _timeline(result: MappingResult) -> str:
     span = max(float(t[-1]), 1e-9)
     width, row_h, left = 1000, 18, 140
     names = [a.name for a in result.aois]
-    rows = [("status", g["status"].to_numpy(dtype=object))] + [
-        (n, np.where(g["aoi"].to_numpy(dtype=object) == n, n, "")) for n in names]
+    hits = result.hits()
+    inside = (result.gaze["status"] != "outside_video").to_numpy()
+    rows: list[tuple[str, np.ndarray]] = [("status", g["status"].to_numpy(dtype=object))]
+    for n in names:  # every AOI its own hits, nested ones too
+        row = np.full(len(result.gaze), "", dtype=object)
+        row[hits.loc[hits["aoi"] == n, "sample"].to_numpy(np.int64)] = n
+        rows.append((n, row[inside]))
     parts = []
     for r, (label, values) in enumerate(rows):
         y = r * (row_h + 4)
