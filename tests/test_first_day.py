@@ -183,3 +183,56 @@ def test_aois_in_raw_frame_pixels_are_refused_with_reference_images(calm_rec, tm
                 str(tmp_path / "o"), "--no-cache"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and str(aois) in err and "--keyframe" in err
+
+
+@pytest.fixture(scope="module")
+def screen(tmp_path_factory):
+    """The real Pupil Invisible recording, whose wearer watches a monitor playing a video,
+    and the monitor cut from its first frame as the reference."""
+    import cv2
+
+    from conftest import SHARED_DATA
+    from gazemap.video import VideoReader
+
+    folder = SHARED_DATA / "pupil_player_export_invisible"
+    if not folder.is_dir():
+        pytest.skip(f"the real recordings are not here ({SHARED_DATA})")
+    with VideoReader(folder / "world.mp4") as r:
+        frame = next(r.frames(0, 1, gray=False))[1]
+    ref = tmp_path_factory.mktemp("screen") / "monitor.png"
+    cv2.imwrite(str(ref), frame[140:710, 200:1070])
+    return folder, ref
+
+
+def test_a_screen_playing_a_video_is_noted_as_changing_content(screen, tmp_path, capsys):
+    folder, ref = screen
+    out, cache = tmp_path / "o", tmp_path / "c"
+    args = ["map", str(folder), "--reference", str(ref), "--out", str(out), "--cache-dir", str(cache)]
+    assert cli(args) == 0
+    err = capsys.readouterr().err
+    assert "AOI 'monitor'" in err and "--occlusion off" in err
+    assert (pd.read_csv(out / "gaze.csv")["status"] == "occluded").mean() > 0.25
+    assert cli([*args, "--occlusion", "off"]) == 0
+    printed = capsys.readouterr()
+    assert "occluded 0.0%" in printed.out and "AOI 'monitor'" not in printed.err
+    assert (pd.read_csv(out / "gaze.csv")["status"] == "mapped").all()
+    assert json.loads((out / "run.json").read_text())["chunks_from_cache"] == 1  # not computed again
+
+
+def test_a_dynamic_aoi_is_never_occluded(screen, tmp_path):
+    from gazemap.mapping import AOI, map_recording
+    from gazemap.references import load_reference
+
+    folder, ref = screen
+    rec, monitor = open_recording(folder), load_reference(ref)
+    cache = tmp_path / "c"
+    w, h = monitor.size
+    screen_aoi = [[60, 30], [w - 60, 30], [w - 60, h - 80], [60, h - 80]]  # the picture, not the bezel
+    auto = map_recording(rec, [monitor], [AOI("picture", "monitor", screen_aoi)], cache_dir=cache)
+    dyn = map_recording(rec, [monitor], [AOI("picture", "monitor", screen_aoi, dynamic=True)],
+                        cache_dir=cache)
+    hidden = auto.gaze["status"] == "occluded"
+    assert hidden.sum() > 10 and dyn.run["chunks_from_cache"] == 1
+    inside = AOI.inside(AOI("p", "monitor", screen_aoi).coords(auto.gaze[["ref_x", "ref_y"]].to_numpy()))
+    assert (dyn.gaze.loc[inside, "status"] != "occluded").all()
+    np.testing.assert_array_equal(dyn.gaze.loc[~inside, "status"], auto.gaze.loc[~inside, "status"])

@@ -84,6 +84,10 @@ def _parser() -> argparse.ArgumentParser:
     mp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     mp.add_argument("--workers", type=_count, default=0,
                     help="chunks computed at once (default: one per CPU core, at most 4)")
+    mp.add_argument("--occlusion", choices=("auto", "off"), default="auto",
+                    help="auto: a gaze point whose surroundings do not match the reference is "
+                    "reported occluded (default); off: never (the reference shows changing "
+                    "content, a screen); per AOI: \"dynamic\": true in the AOIs file")
     mp.add_argument("--method", choices=("anchor", "chain"), default="anchor",
                     help="anchor: registration against the reference (default); chain: the "
                     "thesis's consecutive-frame chain to a keyframe (needs --keyframe)")
@@ -261,7 +265,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
         result = map_chain(rec, args.keyframe, raw, frames=section, cache_dir=cache,
                            progress=ProgressBar("chaining"))
         return _written(result, args, keep)
-    config = MapConfig(workers=args.workers)
+    config = MapConfig(workers=args.workers, occlusion_check=args.occlusion)
     if args.keyframe is not None:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
@@ -273,7 +277,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     if any(a.get("space") == "raw" for a in entries):
         raise ConfigError("holds AOIs in raw scene-frame pixels (a keyframe's): use it with "
                           "--keyframe, or give corners on the reference images", args.aois)
-    aois = [AOI(a["name"], a["reference"], a["corners"]) for a in entries]
+    aois = [AOI(a["name"], a["reference"], a["corners"], a.get("dynamic", False)) for a in entries]
     result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"), config=config)
     return _written(result, args, keep)
@@ -306,6 +310,8 @@ def _written(result, args: argparse.Namespace, keep: list[Path]) -> int:
     total = max(1, sum(counts.values()))
     print(f"mapped {len(result.gaze)} gaze samples at {result.run['frames_per_second']:.1f} "
           f"frames/s: " + ", ".join(f"{k} {v / total:.1%}" for k, v in counts.items()))
+    for hint in result.run.get("hints", []):
+        print(f"gazemap: note: {hint}", file=sys.stderr)
     planes = result.run.get("planes", {})
     if len(planes) > 1:  # keyframe mode: where each ROI's plane was found
         print("planes located in: " + ", ".join(f"{name} {v['share_of_frames_located']:.1%} of frames"

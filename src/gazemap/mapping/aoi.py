@@ -55,6 +55,9 @@ class AOI:
     name: str
     reference: str
     corners: Array = field(repr=False)  # (4, 2) reference pixels, TL TR BR BL
+    dynamic: bool = False
+    """Its content changes (a screen playing a video): a sample on it is never called
+    occluded, since its picture cannot be compared with the reference's."""
 
     def __post_init__(self) -> None:
         c = np.asarray(self.corners, np.float64).reshape(4, 2)
@@ -147,7 +150,8 @@ def whole_image_aoi(name: str, width: int, height: int) -> AOI:
 
 def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
     """Read an AOIs file; entries come back as dicts with name, reference, corners and,
-    where given, plane (keyframe mode: AOIs naming the same plane are registered as one).
+    where given, plane (keyframe mode: AOIs naming the same plane are registered as one)
+    and ``dynamic`` (changing content, never called occluded: :class:`AOI`).
 
     ``reference`` may be left out when there is one reference.  Corners are checked
     here for shape.  Their space is the file's ``"space"`` (or an entry's own):
@@ -186,6 +190,10 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
             raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
                               "order top-left, top-right, bottom-right, bottom-left", path)
         entry = {"name": str(name), "reference": ref, "corners": corners}
+        if not isinstance(item.get("dynamic", False), bool):
+            raise FormatError(f"AOI {name!r}: dynamic must be true or false", path)
+        if item.get("dynamic"):
+            entry["dynamic"] = True
         where = item.get("space", space)
         if where is not None:
             if where not in AOI_SPACES:

@@ -79,6 +79,16 @@ class MapConfig:
     a gaze sample is placed on the cubic through its positions in the four frames only
     where all four put it within this many times the reference's size of the reference;
     elsewhere on the straight line between its two frames (see ``_near``) (reference sizes)."""
+    occlusion_check: str = "auto"
+    """``auto``: a sample whose surroundings in the frame do not match the reference is
+    reported occluded; ``off``: never (a reference showing changing content, a screen).
+    Applied as the outputs are assembled, so it is not part of the cache key."""
+    changing_share: float = 0.5
+    """An AOI is suggested to show changing content where at least this share of its
+    occluded samples came while its reference was registered firmly, at least as many
+    inliers as its median located frame; a person in front takes points from view (share)."""
+    changing_occluded: float = 0.25
+    """... and at least this share of its samples (and 10) were called occluded (share)."""
     workers: int = 0
     """Threads that compute chunks at once; 0: one per CPU core, at most 4 (count).  The
     results do not depend on it (nor on the cache key): each chunk is computed alike."""
@@ -92,6 +102,8 @@ class MapConfig:
     def __post_init__(self) -> None:
         if self.workers < 0:
             raise ConfigError(f"workers must be 0 (one per core) or more, got {self.workers}")
+        if self.occlusion_check not in ("auto", "off"):
+            raise ConfigError(f"occlusion_check must be auto or off, not {self.occlusion_check!r}")
         if self.cubic_reach < 0:
             raise ConfigError(f"cubic_reach must be 0 or more, got {self.cubic_reach}")
 
@@ -223,7 +235,7 @@ class _Job:
         # leaves the others' entries valid
         common = digest("anchor-v19", fingerprint_file(rec.video_path), rec.frame_times,
                         g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
-                        {k: v for k, v in config.to_dict().items() if k != "workers"})
+                        {k: v for k, v in config.to_dict().items() if k not in _NOT_KEYED})
         self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
                                                                        r.reference.mask))
                        for r in prepared}
@@ -426,6 +438,8 @@ class _Job:
 
 
 Frames = Iterator[tuple[int, NDArray[np.uint8]]]
+_NOT_KEYED = ("workers", "occlusion_check", "changing_share", "changing_occluded")
+"""MapConfig fields the per-frame results do not depend on (not in the cache key)."""
 
 
 def _latest(scores: list[tuple[NDArray[np.intp], Array]]) -> tuple[NDArray[np.intp], Array]:
@@ -694,6 +708,12 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
         ref_xy[m] = pos[r.name][m]
         s = occl[r.name][m]
         occluded[m] = np.isfinite(s) & (s < config.occlusion.threshold)
+    firm = _firm(references, chosen, inliers, status, k_near)
+    hints = _changing_content(aois, ref_name, ref_xy, occluded & (chosen >= 0), firm, config) \
+        if config.occlusion_check == "auto" else []
+    occluded &= config.occlusion_check == "auto"
+    for a in (a for a in aois if a.dynamic):
+        occluded &= ~((ref_name == a.reference) & AOI.inside(a.coords(ref_xy)))
     low = g.confidence < config.low_confidence
     st = np.full(n, "not_visible", dtype=object)
     st[chosen >= 0] = "mapped"
@@ -714,8 +734,41 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
     counts = {s: int((st == s).sum()) for s in STATUSES}
     located = {r.name: float(np.mean(status[r.name] != LOST)) for r in references}
     run = {"status_counts": counts, "share_of_frames_located": located,
-           "registrations": {r.name: int((status[r.name] == REGISTERED).sum()) for r in references}}
+           "registrations": {r.name: int((status[r.name] == REGISTERED).sum()) for r in references},
+           "hints": hints}
     return MappingResult(gaze, per_ref, homs, references, aois, run)
+
+
+def _firm(references: list[Reference], chosen: NDArray[np.intp], inliers: dict[str, NDArray[np.int32]],
+          status: dict[str, NDArray[np.int8]], k_near: NDArray[np.intp]) -> NDArray[np.bool_]:
+    """Which samples' references were located with at least as many inliers as in their
+    median located frame."""
+    firm = np.zeros(len(chosen), bool)
+    for j, r in enumerate(references):
+        m = chosen == j
+        located = inliers[r.name][status[r.name] != LOST]
+        if m.any() and located.size:
+            firm[m] = inliers[r.name][k_near[m]] >= np.median(located)
+    return firm
+
+
+def _changing_content(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
+                      occluded: NDArray[np.bool_], firm: NDArray[np.bool_], config: MapConfig) -> list[str]:
+    """Notes on AOIs most of whose samples were called occluded while their reference was
+    firmly registered: changing content (a screen) rather than something in front."""
+    notes = []
+    for a in (a for a in aois if not a.dynamic):
+        on = (ref_name == a.reference) & AOI.inside(a.coords(ref_xy))
+        hidden = on & occluded
+        if hidden.sum() < max(10, config.changing_occluded * on.sum()):
+            continue
+        share = float(firm[hidden].mean())
+        if share >= config.changing_share:
+            notes.append(f"AOI {a.name!r}: {hidden.sum() / on.sum():.0%} of its samples were called "
+                         f"occluded, {share:.0%} of those while its reference was firmly registered; "
+                         "if it shows changing content (a screen), map with --occlusion off or mark "
+                         'it "dynamic": true in the AOIs file')
+    return notes
 
 
 def _homography_table(rec: Recording, f0: int, hs: Array, status: NDArray[np.int8],

@@ -50,7 +50,7 @@ class KeyframePlanes:
 
     def plane_aois(self) -> list[AOI]:
         """The AOIs on their planes' references."""
-        return [AOI(a.name, self.planes[k].name, a.corners)
+        return [AOI(a.name, self.planes[k].name, a.corners, a.dynamic)
                 for a, k in zip(self.aois, self.plane_of, strict=True)]
 
 
@@ -69,7 +69,7 @@ def keyframe_aois(rec: Recording, frame: int, raw_aois: list[dict[str, Any]] | N
             corners = rec.camera.undistorted_from_raw(corners, p)
         if not np.isfinite(corners).all():
             raise ConfigError(f"AOI {a['name']!r} has corners outside the lens model's range")
-        aois.append(AOI(a["name"], key.name, corners))
+        aois.append(AOI(a["name"], key.name, corners, bool(a.get("dynamic", False))))
     return key, aois or [whole_image_aoi(key.name, *key.size)]
 
 

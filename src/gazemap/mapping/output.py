@@ -74,8 +74,9 @@ def write_result(result: MappingResult, out: Path, force: bool = False,
             if ref.name in result.planes:
                 result.planes[ref.name].to_csv(folder / "planes.csv", index=False, float_format="%.10g")
         result.hits().to_csv(tmp / "aoi_hits.csv", index=False, float_format="%.6f")
-        aois = {"space": "reference", "aois": [{"name": a.name, "reference": a.reference,
-                                                "corners": a.corners.tolist()} for a in result.aois]}
+        aois = {"space": "reference", "aois": [
+            {"name": a.name, "reference": a.reference, "corners": a.corners.tolist(),
+             **({"dynamic": True} if a.dynamic else {})} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
         run = {**result.run, "timings": {**result.run.get("timings", {}),
                                          "write_s": time.perf_counter() - t}}
@@ -129,8 +130,8 @@ def read_result(out: str | Path) -> MappingResult:
             homs[name]["plane"] = text(homs[name]["plane"])
     aoi_data = _json(out / "aois.json").get("aois", [])
     try:
-        aois = [AOI(a["name"], a["reference"], np.asarray(a["corners"], np.float64))
-                for a in aoi_data]
+        aois = [AOI(a["name"], a["reference"], np.asarray(a["corners"], np.float64),
+                    bool(a.get("dynamic", False))) for a in aoi_data]
     except (KeyError, TypeError, ValueError) as exc:
         raise FormatError(f"bad AOI entry ({exc})", out / "aois.json") from None
     hits = None
