@@ -345,7 +345,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     from .viz import HeatmapConfig, write_heatmaps
 
     result, analysis = _analysis(args.out, args.fixations)
-    written = write_analysis(analysis, args.out)
+    written = write_analysis(analysis, args.out, result.run.get("first_frame_time"))
     written += write_heatmaps(result, analysis, args.out, HeatmapConfig(sigma_px=args.sigma))
     print(f"{len(analysis.fixations)} fixations ({args.fixations})")
     print(analysis.aoi_metrics.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
@@ -401,8 +401,15 @@ def _cmd_heatmap(args: argparse.Namespace) -> int:
     else:
         results = [(read_result(o), None) for o in args.outs]
     img = aggregate_heatmap(results, args.reference, HeatmapConfig(sigma_px=args.sigma))
+    used = 0
+    for out, (result, _) in zip(args.outs, results, strict=True):
+        if any(r.name == args.reference for r in result.references):
+            used += 1
+        else:
+            print(f"gazemap: warning: {out}: no reference named {args.reference!r}: left out",
+                  file=sys.stderr)
     write_png(img, args.out)
-    print(f"wrote {args.out} ({args.reference}, {len(results)} recording(s), by {args.by})")
+    print(f"wrote {args.out} ({args.reference}, {used} recording(s), by {args.by})")
     return 0
 
 

@@ -139,6 +139,12 @@ class Problem:
     message: str
 
 
+def _seconds(value: float) -> str:
+    """Seconds to the millisecond, a tiny negative shown as 0.000, not -0.000."""
+    text = f"{value:.3f}"
+    return "0.000" if text == "-0.000" else text
+
+
 def _gaps(times: Array, factor: float = 3.0) -> list[tuple[float, float]]:
     """(start, length) of intervals longer than ``factor`` times the median step."""
     if len(times) < 3:
@@ -158,7 +164,7 @@ def _gap_problems(rec: Recording) -> list[Problem]:
             longest = max(gaps, key=lambda g: g[1])
             out.append(Problem(f"{what}_gaps",
                                f"{len(gaps)} gap(s) in {what} times; longest {longest[1]:.3f} s "
-                               f"at {longest[0] - t0:.3f} s"))
+                               f"at {_seconds(longest[0] - t0)} s from the first frame"))
     return out
 
 
@@ -177,9 +183,13 @@ def _coverage_problems(rec: Recording) -> list[Problem]:
     before = g.timestamps < rec.frame_times[0]
     after = g.timestamps > rec.frame_times[-1] + rec.frame_interval
     if before.any() or after.any():
+        early = (f" (from {_seconds(rec.frame_times[0] - g.timestamps[0])} s before it)"
+                 if before.any() else "")
+        late = (f" (up to {_seconds(g.timestamps[-1] - rec.frame_times[-1])} s after it)"
+                if after.any() else "")
         out.append(Problem("gaze_outside_video",
-                           f"{before.sum()} gaze sample(s) before the first frame and "
-                           f"{after.sum()} after the last"))
+                           f"{before.sum()} gaze sample(s) before the first frame{early} and "
+                           f"{after.sum()} after the last{late}"))
     return out
 
 

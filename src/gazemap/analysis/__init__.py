@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..camera import CameraModel
-from ..mapping.engine import MappingResult
+from ..mapping.engine import MappingResult, with_t
 from ..ownership import owned_file
 from .evaluate import check_annotations, evaluate, read_annotations
 from .fixations import FixationConfig, detect_fixations
@@ -51,10 +51,14 @@ def analyze(result: MappingResult, config: AnalysisConfig = AnalysisConfig()) ->
     return Analysis(fx, metrics)
 
 
-def write_analysis(analysis: Analysis, out: Path) -> list[Path]:
-    """``fixations.csv`` and ``aoi_metrics.csv`` in ``out``, each written atomically."""
+def write_analysis(analysis: Analysis, out: Path, first_frame_time: float | None = None) -> list[Path]:
+    """``fixations.csv`` and ``aoi_metrics.csv`` in ``out``, each written atomically; with
+    ``first_frame_time``, fixations' ``onset`` and ``offset`` (the recording's clock) are
+    each followed by their time from the first frame (``onset_t``, ``offset_t``)."""
+    fixations = analysis.fixations if first_frame_time is None else with_t(
+        analysis.fixations, first_frame_time, ("onset", "offset"))
     paths = []
-    for name, df in (("fixations.csv", analysis.fixations), ("aoi_metrics.csv", analysis.aoi_metrics)):
+    for name, df in (("fixations.csv", fixations), ("aoi_metrics.csv", analysis.aoi_metrics)):
         with owned_file(Path(out) / name, "analyze") as tmp:
             df.to_csv(tmp, index=False, float_format="%.6f")
         paths.append(Path(out) / name)

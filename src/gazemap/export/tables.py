@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..mapping.engine import MappingResult
+from ..mapping.engine import MappingResult, with_t
 from ..ownership import owned_file
 
 __all__ = ["TABLE_FORMATS", "result_tables", "write_tables"]
@@ -18,7 +18,8 @@ def result_tables(result: MappingResult, extra: dict[str, pd.DataFrame] | None =
                   ) -> dict[str, pd.DataFrame]:
     """Table name -> DataFrame: gaze, scene_gaze, <reference>_gaze,
     <reference>_homographies, <reference>_planes (keyframe mode), and ``extra``
-    (fixations, aoi_metrics)."""
+    (fixations, aoi_metrics); every time column followed by its time from the first frame
+    (``t``, ``onset_t``, ``offset_t``)."""
     tables = {"gaze": result.gaze}
     if result.scene_gaze is not None:
         tables["scene_gaze"] = result.scene_gaze
@@ -28,7 +29,8 @@ def result_tables(result: MappingResult, extra: dict[str, pd.DataFrame] | None =
         if ref.name in result.planes:
             tables[f"{ref.name}_planes"] = result.planes[ref.name]
     tables.update(extra or {})
-    return tables
+    t0 = float(result.run.get("first_frame_time", 0.0))
+    return {name: with_t(df, t0, ("timestamp", "onset", "offset")) for name, df in tables.items()}
 
 
 def write_tables(tables: dict[str, pd.DataFrame], folder: Path, fmt: str) -> list[Path]:

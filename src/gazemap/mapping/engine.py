@@ -49,10 +49,14 @@ from .aoi import AOI, assign, hit_table, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
 from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
 
-__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES"]
+__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES", "with_t", "CLOCK_NOTE"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
-STATUSES = ("mapped", "not_visible", "occluded", "low_confidence", "outside_video")
+STATUSES = ("mapped", "off_reference", "not_visible", "occluded", "low_confidence", "outside_video")
+"""A gaze sample's status: on a located reference (``mapped``); off every reference while
+one is located in the frame (``off_reference``); no reference located at its time
+(``not_visible``); on a located reference behind something in front (``occluded``);
+below ``MapConfig.low_confidence``; outside the mapped section or video."""
 TRACK_STATUS = {0: "lost", 1: "registered", 2: "tracked", 3: "corrected", 4: "repeated"}
 """Per-frame status names; 3 and 4 are the chain method's (composed through nearby frames;
 the previous transform repeated)."""
@@ -195,6 +199,24 @@ def map_recording(
     return result
 
 
+CLOCK_NOTE = ("timestamp: seconds on the recording's own clock (the device's, as read); "
+              "t: seconds from the recording's first scene frame (annotations, the report and "
+              "the exports use t; the Eyetrace export its milliseconds)")
+"""The time convention of every output, as ``run.json`` states it."""
+
+
+def with_t(table: pd.DataFrame, first_frame_time: float, columns: Sequence[str] = ("timestamp",)
+           ) -> pd.DataFrame:
+    """``table`` with each time column ``c`` of ``columns`` followed by its time from the
+    first frame: ``t`` for ``timestamp``, ``c_t`` for another (``onset_t``)."""
+    out = table.copy()
+    for col in columns:
+        if col in out.columns:
+            name = "t" if col == "timestamp" else f"{col}_t"
+            out.insert(out.columns.get_loc(col) + 1, name, out[col].to_numpy(np.float64) - first_frame_time)
+    return out
+
+
 def finish(result: MappingResult, rec: Recording) -> None:
     """Add what analyses and videos need later: the recording, its camera and clock, and
     the input gaze in raw scene pixels."""
@@ -204,6 +226,8 @@ def finish(result: MappingResult, rec: Recording) -> None:
         "recording": str(Path(rec.metadata.get("root", rec.video_path.parent)).resolve()),
         "recording_format": rec.metadata.get("format", "unknown"),
         "generic": rec.metadata.get("generic"),  # the gaze table route's options, to read it again
+        "time": {"convention": CLOCK_NOTE, "clock": rec.metadata.get("clock", "one clock for gaze and video"),
+                 "first_frame_timestamp": float(rec.frame_times[0])},
     })
     g = rec.gaze
     result.scene_gaze = pd.DataFrame({"timestamp": g.timestamps, "x": g.xy[:, 0], "y": g.xy[:, 1],
@@ -716,6 +740,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
         occluded &= ~((ref_name == a.reference) & AOI.inside(a.coords(ref_xy)))
     low = g.confidence < config.low_confidence
     st = np.full(n, "not_visible", dtype=object)
+    st[np.any([np.isfinite(pos[r.name]).all(axis=1) for r in references], axis=0)] = "off_reference"
     st[chosen >= 0] = "mapped"
     st[(chosen >= 0) & occluded] = "occluded"
     st[low] = "low_confidence"

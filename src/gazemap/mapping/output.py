@@ -17,6 +17,9 @@ one back.
                                   keyframe mode: undistorted keyframe pixels)
     run.json                      parameters, versions, timings, counts per status, camera
 
+Every table has ``timestamp`` (the recording's own clock) followed by ``t`` (seconds from
+its first scene frame); ``run.json``'s ``time`` says so (:data:`~gazemap.mapping.engine.CLOCK_NOTE`).
+
 The folder is written under a temporary name and renamed when complete; into an
 earlier output only these files are replaced, and a folder holding files gazemap did not
 write is refused unless ``force`` (:mod:`gazemap.ownership`).
@@ -38,7 +41,7 @@ from ..errors import FormatError, MissingFileError
 from ..ownership import owned_dir
 from ..references import Reference
 from .aoi import AOI, HIT_COLUMNS
-from .engine import MappingResult
+from .engine import MappingResult, with_t
 
 __all__ = ["write_result", "read_result", "planned_files"]
 
@@ -59,21 +62,24 @@ def write_result(result: MappingResult, out: Path, force: bool = False,
     (they are kept)."""
     out = Path(out)
     t = time.perf_counter()
+    t0 = float(result.run.get("first_frame_time", 0.0))
+
+    def table(df: pd.DataFrame, path: Path, fmt: str = "%.6f") -> None:
+        with_t(df, t0).to_csv(path, index=False, float_format=fmt)
+
     with owned_dir(out, "map", force, protect) as tmp:
-        result.gaze.to_csv(tmp / "gaze.csv", index=False, float_format="%.6f")
+        table(result.gaze, tmp / "gaze.csv")
         if result.scene_gaze is not None:
-            result.scene_gaze.to_csv(tmp / "scene_gaze.csv", index=False, float_format="%.6f")
+            table(result.scene_gaze, tmp / "scene_gaze.csv")
         for ref in result.references:
             folder = tmp / ref.name
             folder.mkdir()
-            result.per_reference[ref.name].to_csv(folder / "gaze.csv", index=False,
-                                                  float_format="%.6f")
-            result.homographies[ref.name].to_csv(folder / "homographies.csv", index=False,
-                                                 float_format="%.10g")
+            table(result.per_reference[ref.name], folder / "gaze.csv")
+            table(result.homographies[ref.name], folder / "homographies.csv", "%.10g")
             cv2.imwrite(str(folder / "reference.png"), ref.image)
             if ref.name in result.planes:
-                result.planes[ref.name].to_csv(folder / "planes.csv", index=False, float_format="%.10g")
-        result.hits().to_csv(tmp / "aoi_hits.csv", index=False, float_format="%.6f")
+                table(result.planes[ref.name], folder / "planes.csv", "%.10g")
+        table(result.hits(), tmp / "aoi_hits.csv")
         aois = {"space": "reference", "aois": [
             {"name": a.name, "reference": a.reference, "corners": a.corners.tolist(),
              **({"dynamic": True} if a.dynamic else {})} for a in result.aois]}
@@ -93,6 +99,11 @@ def _json(path: Path) -> dict:
     return data
 
 
+def _read(path: Path, required: list[str]) -> pd.DataFrame:
+    """A table of the folder without its ``t`` (derived from ``timestamp`` as written)."""
+    return read_table(path, required).drop(columns=["t"], errors="ignore")
+
+
 def _gaze_table(path: Path) -> pd.DataFrame:
     df = read_table(path, ["timestamp", "frame", "aoi_x", "aoi_y", "ref_x", "ref_y", "confidence"])
     missing = [c for c in GAZE_COLUMNS if c not in df.columns]
@@ -110,7 +121,7 @@ def read_result(out: str | Path) -> MappingResult:
         raise MissingFileError("mapping output folder not found", out)
     run = _json(out / "run.json")
     gaze = _gaze_table(out / "gaze.csv")
-    scene = read_table(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
+    scene = _read(out / "scene_gaze.csv", ["timestamp", "x", "y", "confidence"])
     if len(scene) != len(gaze):
         raise FormatError(f"has {len(scene)} rows but gaze.csv has {len(gaze)}", out / "scene_gaze.csv")
     refs, per_ref, homs, planes = [], {}, {}, {}
@@ -120,11 +131,11 @@ def read_result(out: str | Path) -> MappingResult:
         if image is None:
             raise MissingFileError("reference image missing or unreadable", folder / "reference.png")
         refs.append(Reference(name, image, None, folder / "reference.png"))
-        per_ref[name] = read_table(folder / "gaze.csv", ["timestamp", "frame", "visible", "x", "y"])
-        homs[name] = read_table(folder / "homographies.csv", ["frame", "timestamp", "inliers"])
+        per_ref[name] = _read(folder / "gaze.csv", ["timestamp", "frame", "visible", "x", "y"])
+        homs[name] = _read(folder / "homographies.csv", ["frame", "timestamp", "inliers"])
         homs[name]["status"] = homs[name]["status"].astype(str)
         if (folder / "planes.csv").is_file():
-            planes[name] = read_table(folder / "planes.csv", ["frame", "timestamp", "inliers"])
+            planes[name] = _read(folder / "planes.csv", ["frame", "timestamp", "inliers"])
             for col in ("plane", "status"):
                 planes[name][col] = text(planes[name][col])
             homs[name]["plane"] = text(homs[name]["plane"])
@@ -136,7 +147,7 @@ def read_result(out: str | Path) -> MappingResult:
         raise FormatError(f"bad AOI entry ({exc})", out / "aois.json") from None
     hits = None
     if (out / "aoi_hits.csv").is_file():
-        hits = read_table(out / "aoi_hits.csv", ["sample", "timestamp", "aoi_x", "aoi_y"])
+        hits = _read(out / "aoi_hits.csv", ["sample", "timestamp", "aoi_x", "aoi_y"])
         for col in ("aoi", "reference"):
             hits[col] = text(hits[col])
         hits["sample"] = hits["sample"].astype(np.int64)

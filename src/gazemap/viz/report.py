@@ -25,12 +25,12 @@ from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_sca
 
 __all__ = ["report_html", "write_report"]
 
-_STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "not_visible": "#d62728",
-                "low_confidence": "#9e9e9e", "outside_video": "#e0e0e0"}
+_STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "off_reference": "#9467bd",
+                "not_visible": "#d62728", "low_confidence": "#9e9e9e", "outside_video": "#e0e0e0"}
 _PALETTE = ["#1f77b4", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
-_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}
-table{border-collapse:collapse;font-size:.9em;display:block;overflow-x:auto}
-td,th{border:1px solid #ccc;padding:.25em .5em;text-align:right}th{background:#f3f3f3}
+_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1300px;color:#222}
+table{border-collapse:collapse;font-size:.85em;width:100%}
+td,th{border:1px solid #ccc;padding:.25em .4em;text-align:right}th{background:#f3f3f3;white-space:normal}
 td:first-child,th:first-child{text-align:left}
 figure{display:inline-block;margin:.5em}img{max-width:340px;border:1px solid #ccc}
 .legend span{display:inline-block;margin-right:1em}.sw{width:.9em;height:.9em;display:inline-block;
@@ -75,8 +75,8 @@ def _timeline(result: MappingResult) -> str:
     g = result.gaze[result.gaze["status"] != "outside_video"]
     if g.empty:
         return "<p>No samples in the mapped section.</p>"
-    t = g["timestamp"].to_numpy() - float(g["timestamp"].iloc[0])
-    span = max(float(t[-1]), 1e-9)
+    t = g["timestamp"].to_numpy() - float(result.run.get("first_frame_time", g["timestamp"].iloc[0]))
+    span = max(float(t[-1]), 1e-9)  # the axis runs from the first frame (t = 0), as every output's t
     width, row_h, left = 1000, 18, 140
     names = [a.name for a in result.aois]
     hits = result.hits()
@@ -101,7 +101,7 @@ def _timeline(result: MappingResult) -> str:
                          f'height="{row_h}" fill="{fill}"><title>{html.escape(str(v))}: '
                          f'{t[a]:.2f}-{t[b - 1]:.2f} s</title></rect>')
     height = len(rows) * (row_h + 4) + 16
-    parts.append(f'<text x="{left}" y="{height - 2}" font-size="11">0 s</text>'
+    parts.append(f'<text x="{left}" y="{height - 2}" font-size="11">0 s (first frame)</text>'
                  f'<text x="{width - 40}" y="{height - 2}" font-size="11">{span:.1f} s</text>')
     legend = "".join(f'<span><i class="sw" style="background:{c}"></i>{s.replace("_", " ")}</span>'
                      for s, c in _STATUS_FILL.items())

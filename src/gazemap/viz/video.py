@@ -31,8 +31,8 @@ __all__ = ["STATUS_COLOURS", "write_scene_video", "write_reference_video", "outl
 Array = NDArray[np.floating]  # float32 or float64
 Image = NDArray[np.uint8]
 Progress = Callable[[int, int], None]
-STATUS_COLOURS = {"mapped": (0, 200, 0), "occluded": (0, 140, 255), "not_visible": (0, 0, 255),
-                  "low_confidence": (160, 160, 160)}
+STATUS_COLOURS = {"mapped": (0, 200, 0), "occluded": (0, 140, 255), "off_reference": (189, 103, 148),
+                  "not_visible": (0, 0, 255), "low_confidence": (160, 160, 160)}
 REFERENCE_COLOUR, AOI_COLOUR, FOOTPRINT_COLOUR = (255, 255, 0), (0, 191, 255), (255, 255, 0)
 TRAIL_COLOUR = (0, 230, 255)
 
