@@ -68,14 +68,20 @@ def test_outputs_and_round_trip(tmp_path, mapped):
     result, refs = mapped
     out = write_result(result, tmp_path / "out")
     back = pd.read_csv(out / "gaze.csv", keep_default_na=False)
-    assert list(back.columns) == GAZE_COLUMNS and len(back) == len(result.gaze)
+    assert list(back.columns) == ["timestamp", "t", *GAZE_COLUMNS[1:]] and len(back) == len(result.gaze)
+    # one clock: every table's t is its timestamp from the first frame, as run.json says
+    run = json.loads((out / "run.json").read_text())
+    t0 = run["time"]["first_frame_timestamp"]
+    assert t0 == run["first_frame_time"]
+    assert "t: seconds from the recording's first" in run["time"]["convention"]
+    np.testing.assert_allclose(back["t"], back["timestamp"] - t0, atol=2e-6)
     for r in refs:
         per = pd.read_csv(out / r.name / "gaze.csv")
-        assert list(per.columns) == ["timestamp", "frame", "visible", "x", "y"]
+        assert list(per.columns) == ["timestamp", "t", "frame", "visible", "x", "y"]
         hom = pd.read_csv(out / r.name / "homographies.csv")
-        assert list(hom.columns[:4]) == ["frame", "timestamp", "status", "inliers"]
-        assert [c for c in hom.columns[4:]] == [f"h{i}{j}" for i in range(3) for j in range(3)]
-    run = json.loads((out / "run.json").read_text())
+        assert list(hom.columns[:5]) == ["frame", "timestamp", "t", "status", "inliers"]
+        assert [c for c in hom.columns[5:]] == [f"h{i}{j}" for i in range(3) for j in range(3)]
+        assert hom["t"].iloc[0] == pytest.approx(0.0, abs=1e-9)  # the first frame's
     assert sum(run["status_counts"].values()) == len(result.gaze)
     assert "config" in run and run["method"] == "anchor"
     stages = run["timings"]

@@ -36,7 +36,8 @@ from gazemap.viz import (
     write_reference_video,
     write_scene_video,
 )
-from gazemap.viz.video import STATUS_COLOURS, project_to_raw
+from gazemap.viz.heatmap import _number
+from gazemap.viz.video import AOI_COLOUR, STATUS_COLOURS, project_to_raw
 
 
 # ----------------------------------------------------------------- fixations
@@ -326,6 +327,23 @@ def test_reference_view_shows_the_mapped_gaze(tmp_path, mapped):
         img = reader.read(k, gray=False)
     patch = img[xy[1] - 1: xy[1] + 2, xy[0] - 1: xy[0] + 2].reshape(-1, 3).mean(axis=0)
     assert np.abs(patch - STATUS_COLOURS["mapped"]).max() < 60
+    # the AOIs outlined on the reference, a legend band along the bottom
+    aoi = next(a for a in result.aois if a.reference == name)
+    edge = np.round(aoi.corners.mean(axis=0) * [1, 0] + [0, aoi.corners[0, 1]]).astype(int)
+    edge[1] = max(edge[1], 1)
+    line = img[edge[1] - 1: edge[1] + 2, edge[0] - 3: edge[0] + 4].reshape(-1, 3).astype(float)
+    assert np.abs(line - AOI_COLOUR).sum(axis=1).min() < 90
+    assert img[-3:, :, :].mean() < 80  # the legend's dark band
+
+
+def test_scanpath_numbers_of_fixations_close_together_do_not_overlap():
+    img = np.full((200, 300, 3), 128, np.uint8)
+    placed: list[tuple[int, int, int, int]] = []
+    for _ in range(3):
+        _number(img, "12", (150, 100), 10, 0.5, placed)
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:]:
+            assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3])
 
 
 # ----------------------------------------------------------------- CLI and report

@@ -98,13 +98,34 @@ def render_scanpath(image: Image, fixations: pd.DataFrame, reference: str) -> Im
     for a, b in zip(pts[:-1], pts[1:], strict=True):
         cv2.line(out, tuple(map(int, a)), tuple(map(int, b)), (255, 200, 0), max(1, int(2 * scale)),
                  cv2.LINE_AA)
-    for k, (p, dur) in enumerate(zip(pts, f["duration"].to_numpy(), strict=True)):
-        r = max(3, int(scale * 30 * np.sqrt(max(dur, 0.0))))
+    radii = [max(3, int(scale * 30 * np.sqrt(max(dur, 0.0)))) for dur in f["duration"].to_numpy()]
+    for p, r in zip(pts, radii, strict=True):
         overlay = out.copy()
         cv2.circle(overlay, tuple(map(int, p)), r, (0, 160, 255), -1, cv2.LINE_AA)
         out = cv2.addWeighted(overlay, 0.5, out, 0.5, 0)
         cv2.circle(out, tuple(map(int, p)), r, (0, 80, 200), max(1, int(scale)), cv2.LINE_AA)
-        cv2.putText(out, str(k + 1), (int(p[0]) - r // 2, int(p[1]) + r // 3),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale, (255, 255, 255), max(1, int(scale)),
-                    cv2.LINE_AA)
+    placed: list[tuple[int, int, int, int]] = []
+    for k, (p, r) in enumerate(zip(pts, radii, strict=True)):  # numbers last, over every circle
+        _number(out, str(k + 1), (int(p[0]), int(p[1])), r, scale, placed)
     return out
+
+
+def _number(img: Image, label: str, centre: tuple[int, int], r: int, scale: float,
+            placed: list[tuple[int, int, int, int]]) -> None:
+    """Write ``label`` at its fixation's circle: at the centre, or beside the circle where
+    the centre would cover a number already written (fixations close together)."""
+    font, size, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale, max(1, int(scale))
+    (w, h), _ = cv2.getTextSize(label, font, size, thick)
+    x, y = centre
+    spots = [(x - w // 2, y + h // 2), (x + r + 2, y + h // 2), (x - r - 2 - w, y + h // 2),
+             (x - w // 2, y - r - 2), (x - w // 2, y + r + 2 + h)]
+    for sx, sy in spots:
+        box = (sx - 1, sy - h - 1, sx + w + 1, sy + 1)
+        if not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in placed):
+            break
+    else:
+        sx, sy = spots[0]
+        box = (sx - 1, sy - h - 1, sx + w + 1, sy + 1)
+    placed.append(box)
+    cv2.putText(img, label, (sx, sy), font, size, (0, 0, 0), thick + 2, cv2.LINE_AA)
+    cv2.putText(img, label, (sx, sy), font, size, (255, 255, 255), thick, cv2.LINE_AA)

@@ -120,6 +120,34 @@ def _label(img: Image, text: str) -> None:
     cv2.putText(img, text, (6, h + 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
+def _legend(img: Image, entries: list[tuple[str, tuple[int, int, int]]]) -> None:
+    """A key of coloured swatches and names on a dark band along the bottom edge."""
+    scale = max(0.4, img.shape[1] / 2000)
+    (_, h), base = cv2.getTextSize("Ag", cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    top = img.shape[0] - h - base - 10
+    cv2.rectangle(img, (0, top), (img.shape[1], img.shape[0]), (40, 40, 40), -1)
+    x = 6
+    for text, colour in entries:
+        cv2.rectangle(img, (x, top + 5), (x + h, top + 5 + h), colour, -1)
+        cv2.putText(img, text, (x + h + 4, top + 5 + h), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255),
+                    1, cv2.LINE_AA)
+        x += h + 12 + cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0]
+
+
+def _reference_base(result: MappingResult, ref_image: Image, reference: str, scale: float) -> Image:
+    """The reference scaled by ``scale`` with its AOIs outlined and named."""
+    base = cv2.resize(ref_image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) \
+        if scale < 1 else ref_image.copy()
+    base = _even(base)
+    for a in (a for a in result.aois if a.reference == reference):
+        corners = np.vstack([a.corners, a.corners[:1]]) * scale
+        _polyline(base, corners, AOI_COLOUR, 2)
+        tl = np.round(a.corners.min(axis=0) * scale).astype(int)
+        cv2.putText(base, a.name, (int(tl[0]) + 4, int(tl[1]) + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    AOI_COLOUR, 1, cv2.LINE_AA)
+    return base
+
+
 class _Frames:
     """The gaze rows of each frame."""
 
@@ -208,9 +236,7 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
     xy = per[["x", "y"]].to_numpy(np.float64)
     frames = _Frames(result)
     scale = min(1.0, max_width / ref.size[0])
-    base = cv2.resize(ref.image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) \
-        if scale < 1 else ref.image.copy()
-    base = _even(base)
+    base = _reference_base(result, ref.image, reference, scale)
     p = np.asarray(result.run["undistorted_camera_matrix"], np.float64)
     cam = result.run.get("camera", {})
     border = outline_ref(np.array([[0, 0], [cam.get("width", 2 * p[0, 2]), 0],
@@ -218,6 +244,8 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
                                    [0, cam.get("height", 2 * p[1, 2])]], np.float64))
     fps = float(result.run.get("frame_rate") or 30.0)
     history: list[Array] = []
+    legend = [("gaze now", STATUS_COLOURS["mapped"]), (f"gaze, last {trail} frames", TRAIL_COLOUR),
+              ("what the scene camera sees", FOOTPRINT_COLOUR), ("AOI", AOI_COLOUR)]
     with owned_file(Path(path), "video", ".part.mp4") as tmp:
         with VideoWriter(tmp, base.shape[1], base.shape[0], fps) as out:
             for k, index in enumerate(nums):
@@ -234,6 +262,7 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
                         cv2.circle(img, (int(round(q[0])), int(round(q[1]))), radius, colour, -1,
                                    cv2.LINE_AA)
                 _label(img, f"{reference}  frame {int(index)}")
+                _legend(img, legend)
                 out.write(img)
                 if progress is not None:
                     progress(k + 1, len(nums))
