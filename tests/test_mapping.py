@@ -209,7 +209,9 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
         np.testing.assert_array_equal(hs.reshape(-1, 9), rows[hcols].to_numpy())
     from gazemap.export import result_tables
 
-    assert result_tables(res)[f"{name}_planes"] is planes
+    exported = result_tables(res)[f"{name}_planes"]
+    pd.testing.assert_frame_equal(exported.drop(columns="t"), planes)
+    np.testing.assert_allclose(exported["t"], planes["timestamp"] - res.run["first_frame_time"])
     write_result(res, tmp_path / "out")
     back = read_result(tmp_path / "out")
     pd.testing.assert_frame_equal(back.planes[name], planes, check_dtype=False)

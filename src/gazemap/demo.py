@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -27,6 +28,23 @@ def _accuracy(rec: Path, out: Path) -> None:
     print(f"  location error: median {s['median_err_pct']:.2f} %, 95th percentile "
           f"{s['p95_err_pct']:.2f} % of the reference width")
     print(f"  reference reported visible while out of view: {s['false_visible']:.2%} of samples")
+
+
+def own_clock_table(rec: Path, path: Path, clock_s: float = 92.458) -> Path:
+    """The recording's gaze as another tool exports it: a tab-separated table with a
+    millisecond clock of its own (``clock_s`` ahead of the video's) and normalized
+    coordinates with the origin at the top, for the README's walk through the generic
+    route."""
+    gaze = pd.read_csv(rec / "gaze.csv")
+    first = pd.read_csv(rec / "scene_timestamps.csv")["timestamp"].iloc[0]
+    camera = json.loads((rec / "camera.json").read_text())
+    w, h = camera["width"], camera["height"]
+    table = pd.DataFrame({"time_ms": (gaze["timestamp"] - first + clock_s) * 1000.0,
+                          "norm_x": (gaze["x"] + 0.5) / w, "norm_y": (gaze["y"] + 0.5) / h,
+                          "quality": gaze["confidence"]})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.to_csv(path, sep="\t", index=False, float_format="%.6f")
+    return path
 
 
 def run(out: Path) -> int:
@@ -60,6 +78,9 @@ def run(out: Path) -> int:
         print(f"\n$ gazemap {' '.join(step)}", flush=True)
         if cli(step):
             return 2
+    table = own_clock_table(rec, out / "other_tool" / "gaze.tsv")
+    print(f"\nwrote {table}: the same gaze as another tool exports it (tab-separated, ms on a clock "
+          "of its own, normalized coordinates); README's quick start maps it")
     print(f"\ndemo outputs are in {out.resolve()}: the recording with its truth in {rec.name}/; "
           f"the mapping in {mapped.name}/ (gaze.csv, fixations.csv, aoi_metrics.csv, report.html, "
           "scene_video.mp4, export/, one folder per reference with heatmaps, scanpath and "
