@@ -25,7 +25,7 @@ from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_sca
 
 __all__ = ["report_html", "write_report"]
 
-_STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "off_reference": "#9467bd",
+_STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "off_reference": "#ffd92f",
                 "not_visible": "#d62728", "low_confidence": "#9e9e9e", "outside_video": "#e0e0e0"}
 _PALETTE = ["#1f77b4", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
 _CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1300px;color:#222}
@@ -47,7 +47,8 @@ def _png(img: NDArray[np.uint8], max_side: int = 800) -> str:
 
 
 def _table(df: pd.DataFrame) -> str:
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    # headers with spaces, not underscores, so that long ones wrap and every column shows
+    head = "".join(f"<th>{html.escape(str(c).replace('_', ' '))}</th>" for c in df.columns)
     body = []
     for row in df.itertuples(index=False, name=None):
         cells = "".join(f"<td>{_fmt(v)}</td>" for v in row)
@@ -109,19 +110,25 @@ def _timeline(result: MappingResult) -> str:
             f'<div class="legend">{legend}</div>')
 
 
-def _inlier_chart(hom: pd.DataFrame) -> str:
-    width, height = 1000, 120
-    y = hom["inliers"].to_numpy(np.float64)
+def _inlier_chart(hom: pd.DataFrame, t0: float) -> str:
+    """Inliers per frame on the timeline's axis (seconds from the first frame, the same
+    left margin), scaled to the most inliers of the section; lost frames drawn at 0."""
+    width, height, left = 1000, 120, 140
+    y = np.where(hom["status"].to_numpy() != "lost", hom["inliers"].to_numpy(np.float64), 0.0)
+    t = hom["timestamp"].to_numpy(np.float64) - t0
     if len(y) == 0:
         return ""
     step = max(1, len(y) // 2000)
-    y = y[::step]
+    y, t = y[::step], t[::step]
     top = max(float(y.max()), 1.0)
-    xs = np.linspace(0, width, len(y))
-    pts = " ".join(f"{x:.1f},{height - 4 - (height - 8) * v / top:.1f}" for x, v in zip(xs, y, strict=True))
+    span = max(float(t[-1]), 1e-9)
+    xs = left + (width - left) * t / span
+    pts = " ".join(f"{x:.1f},{height - 16 - (height - 24) * v / top:.1f}" for x, v in zip(xs, y, strict=True))
     return (f'<svg class="inliers" viewBox="0 0 {width} {height}" width="100%"><polyline fill="none" '
-            f'stroke="#1f77b4" points="{pts}"/><text x="4" y="12" font-size="11">{top:.0f} inliers'
-            f'</text></svg>')
+            f'stroke="#1f77b4" points="{pts}"/><text x="0" y="14" font-size="11">{top:.0f} inliers</text>'
+            f'<text x="0" y="{height - 14}" font-size="11">0</text>'
+            f'<text x="{left}" y="{height - 2}" font-size="11">{t[0]:.1f} s</text>'
+            f'<text x="{width - 40}" y="{height - 2}" font-size="11">{span:.1f} s</text></svg>')
 
 
 def _summary(result: MappingResult) -> str:
@@ -141,10 +148,13 @@ def _quality(result: MappingResult) -> str:
     parts = []
     for ref in result.references:
         hom = result.homographies[ref.name]
-        located = float((hom["status"] != "lost").mean()) if len(hom) else 0.0
-        median = float(hom["inliers"].median()) if len(hom) else 0.0
+        found = hom["status"] != "lost"
+        located = float(found.mean()) if len(hom) else 0.0
+        median = float(hom.loc[found, "inliers"].median()) if found.any() else 0.0
+        t0 = float(result.run.get("first_frame_time", hom["timestamp"].iloc[0] if len(hom) else 0.0))
         parts.append(f"<h3>{html.escape(ref.name)}</h3><p>located in {located:.1%} of frames; "
-                     f"median inliers {median:.0f}</p>" + (_inlier_chart(hom) if located else ""))
+                     f"median inliers where located {median:.0f}</p>"
+                     + (_inlier_chart(hom, t0) if located else ""))
         planes = result.run.get("planes", {}) if ref.name in result.planes else {}
         if planes:  # keyframe mode: where each ROI's plane was found
             table = pd.DataFrame({"plane": list(planes),
