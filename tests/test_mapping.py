@@ -64,6 +64,28 @@ def test_whole_image_aoi_coordinates_follow_the_pixel_centre_rule(mapped):
     np.testing.assert_allclose(g["aoi_x"], (g["ref_x"] + 0.5) / w, atol=1e-9)
 
 
+def test_off_reference_and_not_visible_are_told_apart(small, mapped):
+    """With every other sample's gaze moved to the frame's corner, off the painting in view,
+    those samples are off the reference; not visible only where no reference is located."""
+    from gazemap.recording import Gaze, Recording
+
+    rec = open_recording(small)
+    g = rec.gaze
+    xy = g.xy.copy()
+    xy[::2] = [320.0, 40.0]  # above the painting
+    moved = Recording(rec.video_path, rec.frame_times, Gaze(g.timestamps, xy, g.confidence), rec.camera,
+                      rec.metadata)
+    result = map_recording(moved, mapped[1])
+    st = result.gaze["status"].to_numpy()
+    frame = result.gaze["frame"].to_numpy()
+    located = np.any([(result.homographies[r.name].set_index("frame")["status"] != "lost")
+                      .reindex(frame, fill_value=False).to_numpy() for r in mapped[1]], axis=0)
+    off, none = st == "off_reference", st == "not_visible"
+    assert off[::2].mean() > 0.8 and located[off].all() and not located[none].any()
+    assert (result.gaze.loc[off, "reference"] == "").all()
+    assert result.run["status_counts"]["off_reference"] == off.sum()
+
+
 def test_outputs_and_round_trip(tmp_path, mapped):
     result, refs = mapped
     out = write_result(result, tmp_path / "out")

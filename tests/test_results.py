@@ -380,6 +380,13 @@ def test_cli_analyze_export_evaluate_report(out_dir, capsys, tmp_path):
                 str(tmp_path / "agg.png")]) == 0
     assert cv2.imread(str(tmp_path / "agg.png")) is not None
     assert not list(out_dir.rglob(".*part*"))
+    # a mapping without the reference is named and not counted
+    other = write_result(_hand_result_with_tables(), tmp_path / "other")
+    capsys.readouterr()
+    assert cli(["heatmap", str(out_dir), str(other), "--reference", first, "--out",
+                str(tmp_path / "agg2.png")]) == 0
+    printed = capsys.readouterr()
+    assert "1 recording(s)" in printed.out and f"{other}: no reference named {first!r}" in printed.err
 
 
 def test_commands_on_a_missing_output_folder_give_one_line(tmp_path, capsys):

@@ -740,7 +740,7 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
         occluded &= ~((ref_name == a.reference) & AOI.inside(a.coords(ref_xy)))
     low = g.confidence < config.low_confidence
     st = np.full(n, "not_visible", dtype=object)
-    st[np.any([np.isfinite(pos[r.name]).all(axis=1) for r in references], axis=0)] = "off_reference"
+    st[np.any([status[r.name][k_near] != LOST for r in references], axis=0)] = "off_reference"
     st[chosen >= 0] = "mapped"
     st[(chosen >= 0) & occluded] = "occluded"
     st[low] = "low_confidence"
