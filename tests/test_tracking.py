@@ -287,14 +287,14 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         assert np.linalg.norm(apply(h, apply(pose, q)) - q, axis=1).max() < 0.05  # ref px
 
 
-def _drifted_view(texture, noise_seed: int = 1) -> tuple[AnchorTracker, PreparedReference, np.ndarray,
-                                                        np.ndarray, np.ndarray, _State]:
+def _drifted_view(texture, noise_seed: int = 1, scale: float = 0.5
+                  ) -> tuple[AnchorTracker, PreparedReference, np.ndarray, np.ndarray, np.ndarray, _State]:
     """A tracker, the prepared ``texture(512)``, its ``frame_from_ref``, a frame of it in
     a corner of the view where vignetting shades the picture (with sensor noise), the
     true frame points of its tracked points, and a tracked state whose points have
     drifted (0.4, 0.3 px one way and 0.3 px of noise)."""
     ref = texture(512)
-    frame_from_ref = _slanted(0.5)
+    frame_from_ref = _slanted(scale)
     frame_from_ref[:2, 2] = 80.0, 60.0
     camera = CameraModel.ideal(1280, 720)
     prepared = prepare_reference(Reference("pic", ref), TrackerConfig())
@@ -340,6 +340,27 @@ def test_tracked_homography_is_aligned_densely(texture, bound, noise_seed):
     tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture, noise_seed)
     assert tracker._snap_dense(prepared, state, tracker._warp_reference(prepared, state.h, gray))
     assert _off_px(state, frame_from_ref) < bound
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
+
+
+@pytest.mark.parametrize("texture", [_smooth_texture, _texture])
+def test_dense_alignment_of_a_picture_filling_the_view_works_on_a_bounded_image(texture, monkeypatch):
+    """A picture 620 px wide in view (385k crop pixels) is aligned on the crop reduced to
+    ``dense_max_px`` (131k), and lands within 0.1 % of its width; ECC never sees more."""
+    seen: list[int] = []
+    ecc = cv2.findTransformECC
+
+    def counted(template, image, *args):
+        seen.append(template.size)
+        return ecc(template, image, *args)
+
+    monkeypatch.setattr(cv2, "findTransformECC", counted)
+    tracker, prepared, frame_from_ref, gray, raw, state = _drifted_view(texture, 1, scale=1.2)
+    view = tracker._warp_reference(prepared, state.h, gray)
+    assert view[1].size > 2.5 * tracker.cfg.dense_max_px
+    assert tracker._snap_dense(prepared, state, view)
+    assert seen and max(seen) <= tracker.cfg.dense_max_px
+    assert _off_px(state, frame_from_ref) < 0.001 * 512 * 1.2  # frame px
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
 
 

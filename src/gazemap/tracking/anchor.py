@@ -36,6 +36,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -174,6 +175,29 @@ def _highpass(img: NDArray[np.uint8], sigma: float) -> NDArray[np.uint8]:
     """``img`` less its Gaussian blur of ``sigma`` px, around grey 128: fine detail without
     the shading."""
     return cv2.addWeighted(img, 1.0, cv2.GaussianBlur(img, (0, 0), sigma), -1.0, 128)
+
+
+def _work_scale(shape: tuple[int, ...], max_px: int) -> float:
+    """The factor (<= 1) that brings an image of ``shape`` to at most ``max_px`` pixels."""
+    area = float(shape[0] * shape[1])
+    return 1.0 if area <= max_px else float(np.sqrt(max_px / area))
+
+
+def _reduced(images: tuple[NDArray[Any], ...], inside: NDArray[np.uint8], scale: float
+             ) -> tuple[tuple[NDArray[Any], ...], tuple[NDArray[np.uint8], Array] | None]:
+    """``images`` and their mask ``inside`` reduced by ``scale`` (area averaging; the mask
+    kept where wholly inside), with ``small_from_crop``, the homography from the crop's
+    pixels to the reduced ones (pixel centres at integers); the images as they were and
+    None where ``scale`` is 1."""
+    if scale >= 1.0:
+        return images, None
+    hh, ww = inside.shape
+    size = (max(1, round(ww * scale)), max(1, round(hh * scale)))
+    sx, sy = size[0] / ww, size[1] / hh
+    small = tuple(cv2.resize(img, size, interpolation=cv2.INTER_AREA) for img in images)
+    mask = (cv2.resize(inside, size, interpolation=cv2.INTER_AREA) >= 255).astype(np.uint8) * 255
+    small_from_crop = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+    return small, (mask, small_from_crop)
 
 
 def _flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:
@@ -1182,9 +1206,11 @@ class AnchorTracker:
         # the frame fills the warped image around the picture, so that the blur divided
         # out near its outline is the frame's there too
         filled = np.where(inside > 0, _match_levels(warped, crop, inside > 0), crop)
-        sigma = self.cfg.snap_dense_flatten_px
+        scale = _work_scale(inside.shape, self.cfg.dense_max_px)
+        (filled, crop), small = _reduced((filled, crop), inside, scale)
+        sigma = self.cfg.snap_dense_flatten_px * scale
         pairs = self._ecc_pairs(_flattened(filled, sigma), _flattened(crop, sigma), inside, mx, my,
-                                x0, y0, self.cfg.snap_dense_iterations)
+                                x0, y0, self.cfg.snap_dense_iterations, small)
         if pairs is None:
             return False
         est, _ = self._fit(ref, *pairs, self.cfg.min_inliers)
@@ -1278,25 +1304,32 @@ class AnchorTracker:
         """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the warped reference to the
         frame crop, using every pixel's intensity: for smeared frames (corners and blobs are
         gone, intensities remain) and where corners slide along edges."""
-        pairs = self._ecc_pairs(warped, crop, inside, mx, my, x0, y0)
+        scale = _work_scale(inside.shape, self.cfg.dense_max_px)
+        (warped, crop), small = _reduced((warped, crop), inside, scale)
+        pairs = self._ecc_pairs(warped, crop, inside, mx, my, x0, y0, small=small)
         return pairs is not None and self._adopt(ref, s, *pairs)
 
     def _ecc_pairs(self, warped: NDArray[np.uint8] | NDArray[np.float32],
                    crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
                    mx: NDArray[np.float32], my: NDArray[np.float32], x0: int,
-                   y0: int, iterations: int = 60) -> tuple[Array, Array] | None:
+                   y0: int, iterations: int = 60,
+                   small: tuple[NDArray[np.uint8], Array] | None = None) -> tuple[Array, Array] | None:
         """ECC's alignment of the warped reference to the frame crop as correspondences
         (raw frame pixels, reference pixels) on a 12 x 12 grid of it; None where it fails
-        or correlates below ``blur_min_correlation``."""
+        or correlates below ``blur_min_correlation``.  With ``small`` (the mask of the
+        crop reduced by :func:`_reduced` and ``small_from_crop``), ``warped`` and ``crop``
+        are the reduced images and the alignment is carried back to the crop's pixels."""
+        mask, small_from_crop = small if small is not None else (inside, np.eye(3))
         warp = np.eye(3, dtype=np.float32)
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
         try:
-            cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, inside, 5)
+            cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, mask, 5)
         except cv2.error:
             return None
         if cc < self.cfg.blur_min_correlation:
             return None
-        hh, ww = warped.shape
+        warp = np.linalg.inv(small_from_crop) @ warp.astype(np.float64) @ small_from_crop
+        hh, ww = inside.shape
         # on whole crop pixels, where the maps give each point's reference coordinates
         gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12).round().astype(int),
                              np.linspace(0, hh - 1, 12).round().astype(int))
@@ -1304,7 +1337,7 @@ class AnchorTracker:
         cx, cy = gx.ravel()[keep], gy.ravel()[keep]
         if len(cx) < self.cfg.min_inliers:
             return None
-        frame_xy = apply(warp.astype(np.float64), np.column_stack([cx, cy])) + [x0, y0]
+        frame_xy = apply(warp, np.column_stack([cx, cy])) + [x0, y0]
         return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
     def _ref_maps(self, h: Array, x0: int, y0: int, x1: int,

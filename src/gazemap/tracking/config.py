@@ -205,6 +205,14 @@ class TrackerConfig:
     """Sigma of the Gaussian taken from both images before that alignment, so that shading
     across a picture does not pull its points (px); without it the fast scene's p95 rose
     0.35 -> 0.38 % (2 and 8 px did as well as 4)."""
+    dense_max_px: int = 131072
+    """Most pixels a dense alignment (ECC) and the blur it divides by work on (count): a
+    larger crop (a reference that fills the view, a high-resolution video) is aligned on
+    the crop reduced to this many pixels, and the alignment carried back to full size, so
+    that its cost stays bounded whatever the reference's size in view (ECC takes about a
+    microsecond per pixel and iteration here).  The synthetic gallery's crops at 1280x720
+    hold at most 64k pixels and are aligned at full size; even a slight reduction costs
+    precision (a smooth picture's polish 0.023 -> 0.031 frame px at 0.98 of its size)."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment
     to count: a registration polished after its corners, a smeared frame in backfill, or
