@@ -829,3 +829,27 @@ def test_each_frame_is_handed_on_with_the_views_motion_into_it(monkeypatch):
     assert [i for i, _ in seen] == [0, 1, 2, 2, 1, 0, 3, 4, 5]
     for index, motion in seen:
         assert motion == pytest.approx([0.0, 0.0] if index == 0 else [12.0, -4.0], abs=1.0)
+
+
+def test_whole_frame_search_works_at_a_1280_px_view_whatever_the_video(monkeypatch):
+    """A 2560x1440 frame's ORB search runs on the frame reduced to 1280x720 (bounded work a
+    frame), its keypoints reported in the frame's own pixels."""
+    from gazemap.tracking import anchor
+
+    shapes: list[tuple[int, ...]] = []
+    orb = anchor.detect_orb
+
+    def spied(gray, *args):
+        shapes.append(gray.shape)
+        return orb(gray, *args)
+
+    monkeypatch.setattr(anchor, "detect_orb", spied)
+    camera = CameraModel.ideal(2560, 1440)
+    prepared = prepare_reference(Reference("tex", _texture(512)), TrackerConfig())
+    tracker = AnchorTracker(camera, camera.undistorted_camera_matrix(1.0), [prepared])
+    frame = np.full((1440, 2560), 90, np.uint8)
+    frame[400:912, 1000:1512] = _texture(512)
+    shapes.clear()  # the reference's own, prepared above
+    pts, _ = anchor._Searches(tracker, frame, None).orb()
+    assert shapes == [(720, 1280)] and len(pts) > 50
+    assert (pts >= [996, 396]).all() and (pts <= [1515, 915]).all()

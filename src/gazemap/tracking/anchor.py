@@ -343,7 +343,14 @@ class _Searches:
     def orb(self) -> tuple[Array, NDArray[np.float32]]:
         """The frame's ORB keypoints and their descriptors as :func:`bit_signs`."""
         if self._orb is None:
-            pts, desc = detect_orb(self._gray, self._t.cfg.orb_features)
+            # at the size of a 1280 px wide view, whatever the video's: bounded work a frame
+            scale = min(1.0, 1.0 / self._t._px)
+            img = self._gray if scale == 1.0 else cv2.resize(self._gray, None, fx=scale, fy=scale,
+                                                             interpolation=cv2.INTER_AREA)
+            pts, desc = detect_orb(img, self._t.cfg.orb_features)
+            if scale != 1.0:
+                back = [self._gray.shape[1] / img.shape[1], self._gray.shape[0] / img.shape[0]]
+                pts = (pts + 0.5) * back - 0.5
             self._orb = pts, bit_signs(desc)
         return self._orb
 
@@ -357,8 +364,9 @@ class _Searches:
             if box is None:
                 return None
             x0, y0, x1, y1 = box
-            f = detect(self._gray[y0:y1, x0:x1], self._t.cfg.frame_features, None, 1.0,
-                       self._t.cfg.sift_contrast)
+            # the window's side grows with the view's width: detected at a 1280 px view's size
+            f = detect(self._gray[y0:y1, x0:x1], self._t.cfg.frame_features, None,
+                       min(1.0, 1.0 / self._t._px), self._t.cfg.sift_contrast)
             self._window = Features(f.points + [x0, y0], f.descriptors)
         return self._window
 
@@ -983,7 +991,7 @@ class AnchorTracker:
             return Estimate(None, 0, 0, "reference out of view")
         x0, y0, x1, y1 = box
         area = (x1 - x0) * (y1 - y0)
-        scale = float(min(1.0, np.sqrt(420.0 * 420.0 * self._px**2 / max(area, 1))))
+        scale = float(min(1.0, np.sqrt(420.0 * 420.0 * min(self._px, 1.0)**2 / max(area, 1))))
         feats = detect(gray[y0:y1, x0:x1], self.cfg.frame_features, None, scale,
                        self.cfg.sift_contrast)
         feats = Features(feats.points + [x0, y0], feats.descriptors)
