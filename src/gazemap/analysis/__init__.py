@@ -8,7 +8,8 @@ from pathlib import Path
 import pandas as pd
 
 from ..camera import CameraModel
-from ..mapping.engine import MappingResult, with_t
+from ..mapping.clock import with_t
+from ..mapping.engine import MappingResult
 from ..ownership import owned_file
 from .evaluate import check_annotations, evaluate, read_annotations
 from .fixations import FixationConfig, detect_fixations

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..mapping.engine import MappingResult, with_t
+from ..mapping.clock import with_t
+from ..mapping.engine import MappingResult
 from ..ownership import owned_file
 
 __all__ = ["TABLE_FORMATS", "result_tables", "write_tables"]

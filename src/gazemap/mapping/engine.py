@@ -47,9 +47,10 @@ from ..tracking.homography import apply, image_corners, inverse
 from ..video import VideoReader, bracket, nearest
 from .aoi import AOI, assign, hit_table, whole_image_aoi
 from .cache import ChunkCache, digest, fingerprint_file
-from .occlusion import OcclusionConfig, ReferencePyramid, patch_scores
+from .clock import CLOCK_NOTE
+from .occlusion import OcclusionConfig, ReferencePyramid, changing_content, firm_samples, patch_scores
 
-__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES", "with_t", "CLOCK_NOTE"]
+__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 STATUSES = ("mapped", "off_reference", "not_visible", "occluded", "low_confidence", "outside_video")
@@ -199,24 +200,6 @@ def map_recording(
     return result
 
 
-CLOCK_NOTE = ("timestamp: seconds on the recording's own clock (the device's, as read); "
-              "t: seconds from the recording's first scene frame (annotations, the report and "
-              "the exports use t; the Eyetrace export its milliseconds)")
-"""The time convention of every output, as ``run.json`` states it."""
-
-
-def with_t(table: pd.DataFrame, first_frame_time: float, columns: Sequence[str] = ("timestamp",)
-           ) -> pd.DataFrame:
-    """``table`` with each time column ``c`` of ``columns`` followed by its time from the
-    first frame: ``t`` for ``timestamp``, ``c_t`` for another (``onset_t``)."""
-    out = table.copy()
-    for col in columns:
-        if col in out.columns:
-            name = "t" if col == "timestamp" else f"{col}_t"
-            out.insert(out.columns.get_loc(col) + 1, name, out[col].to_numpy(np.float64) - first_frame_time)
-    return out
-
-
 def finish(result: MappingResult, rec: Recording) -> None:
     """Add what analyses and videos need later: the recording, its camera and clock, and
     the input gaze in raw scene pixels."""
@@ -314,7 +297,7 @@ class _Job:
         parallelism, and the libraries' own threads waiting for work took the cores from
         them (BLAS: the whole-frame ORB match is a matrix product,
         :func:`~gazemap.tracking.features.two_nearest`; holding OpenCV and the decoders
-        saved 1-7 % of the one-reference job's CPU time, BENCHMARKS.md run AI)."""
+        saved 1-7 % of the one-reference job's CPU time)."""
         with threadpool_limits(1, user_api="blas"), _opencv_threads(1), \
                 ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
             futures = [pool.submit(self._compute_run, run, chunks, 1) for run in runs]
@@ -732,8 +715,9 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
         ref_xy[m] = pos[r.name][m]
         s = occl[r.name][m]
         occluded[m] = np.isfinite(s) & (s < config.occlusion.threshold)
-    firm = _firm(references, chosen, inliers, status, k_near)
-    hints = _changing_content(aois, ref_name, ref_xy, occluded & (chosen >= 0), firm, config) \
+    firm = firm_samples([r.name for r in references], chosen, inliers, status, k_near, LOST)
+    hints = changing_content(aois, ref_name, ref_xy, occluded & (chosen >= 0), firm,
+                             config.changing_share, config.changing_occluded) \
         if config.occlusion_check == "auto" else []
     occluded &= config.occlusion_check == "auto"
     for a in (a for a in aois if a.dynamic):
@@ -762,38 +746,6 @@ def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], conf
            "registrations": {r.name: int((status[r.name] == REGISTERED).sum()) for r in references},
            "hints": hints}
     return MappingResult(gaze, per_ref, homs, references, aois, run)
-
-
-def _firm(references: list[Reference], chosen: NDArray[np.intp], inliers: dict[str, NDArray[np.int32]],
-          status: dict[str, NDArray[np.int8]], k_near: NDArray[np.intp]) -> NDArray[np.bool_]:
-    """Which samples' references were located with at least as many inliers as in their
-    median located frame."""
-    firm = np.zeros(len(chosen), bool)
-    for j, r in enumerate(references):
-        m = chosen == j
-        located = inliers[r.name][status[r.name] != LOST]
-        if m.any() and located.size:
-            firm[m] = inliers[r.name][k_near[m]] >= np.median(located)
-    return firm
-
-
-def _changing_content(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array,
-                      occluded: NDArray[np.bool_], firm: NDArray[np.bool_], config: MapConfig) -> list[str]:
-    """Notes on AOIs most of whose samples were called occluded while their reference was
-    firmly registered: changing content (a screen) rather than something in front."""
-    notes = []
-    for a in (a for a in aois if not a.dynamic):
-        on = (ref_name == a.reference) & AOI.inside(a.coords(ref_xy))
-        hidden = on & occluded
-        if hidden.sum() < max(10, config.changing_occluded * on.sum()):
-            continue
-        share = float(firm[hidden].mean())
-        if share >= config.changing_share:
-            notes.append(f"AOI {a.name!r}: {hidden.sum() / on.sum():.0%} of its samples were called "
-                         f"occluded, {share:.0%} of those while its reference was firmly registered; "
-                         "if it shows changing content (a screen), map with --occlusion off or mark "
-                         'it "dynamic": true in the AOIs file')
-    return notes
 
 
 def _homography_table(rec: Recording, f0: int, hs: Array, status: NDArray[np.int8],

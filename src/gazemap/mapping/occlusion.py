@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -29,6 +30,7 @@ from numpy.typing import NDArray
 from .._imaging import sample_points
 from ..camera import CameraModel
 from ..tracking.homography import apply
+from .aoi import AOI
 
 __all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "patch_scores"]
 
@@ -303,3 +305,38 @@ def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
     if sa < 1e-3:
         return 0.0
     return float((w * a * b).sum() / (sa * sb))
+
+
+def firm_samples(names: list[str], chosen: NDArray[np.intp], inliers: dict[str, NDArray[np.int32]],
+                 status: dict[str, NDArray[np.int8]], k_near: NDArray[np.intp],
+                 lost: int) -> NDArray[np.bool_]:
+    """Which samples' references (``chosen``: the index in ``names``, -1 none) were located
+    at their frame (``k_near``) with at least as many inliers as in their median located
+    frame (``status`` not ``lost``)."""
+    firm = np.zeros(len(chosen), bool)
+    for j, name in enumerate(names):
+        m = chosen == j
+        located = inliers[name][status[name] != lost]
+        if m.any() and located.size:
+            firm[m] = inliers[name][k_near[m]] >= np.median(located)
+    return firm
+
+
+def changing_content(aois: list[AOI], ref_name: NDArray[Any], ref_xy: Array, occluded: NDArray[np.bool_],
+                     firm: NDArray[np.bool_], firm_share: float, occluded_share: float) -> list[str]:
+    """Notes on AOIs at least ``occluded_share`` of whose samples (and 10) were called
+    occluded, ``firm_share`` of those or more while their reference was firmly registered
+    (:func:`firm_samples`): changing content (a screen) rather than something in front."""
+    notes = []
+    for a in (a for a in aois if not a.dynamic):
+        on = (ref_name == a.reference) & AOI.inside(a.coords(ref_xy))
+        hidden = on & occluded
+        if hidden.sum() < max(10, occluded_share * on.sum()):
+            continue
+        share = float(firm[hidden].mean())
+        if share >= firm_share:
+            notes.append(f"AOI {a.name!r}: {hidden.sum() / on.sum():.0%} of its samples were called "
+                         f"occluded, {share:.0%} of those while its reference was firmly registered; "
+                         "if it shows changing content (a screen), map with --occlusion off or mark "
+                         'it "dynamic": true in the AOIs file')
+    return notes

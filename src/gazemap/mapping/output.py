@@ -18,7 +18,7 @@ one back.
     run.json                      parameters, versions, timings, counts per status, camera
 
 Every table has ``timestamp`` (the recording's own clock) followed by ``t`` (seconds from
-its first scene frame); ``run.json``'s ``time`` says so (:data:`~gazemap.mapping.engine.CLOCK_NOTE`).
+its first scene frame); ``run.json``'s ``time`` says so (:data:`~gazemap.mapping.clock.CLOCK_NOTE`).
 
 The folder is written under a temporary name and renamed when complete; into an
 earlier output only these files are replaced, and a folder holding files gazemap did not
@@ -41,7 +41,8 @@ from ..errors import FormatError, MissingFileError
 from ..ownership import owned_dir
 from ..references import Reference
 from .aoi import AOI, HIT_COLUMNS
-from .engine import MappingResult, with_t
+from .clock import with_t
+from .engine import MappingResult
 
 __all__ = ["write_result", "read_result", "planned_files"]
 

@@ -182,7 +182,7 @@ class TrackerConfig:
     and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
     snap: bool = True
     """Re-estimate each tracked frame's homography from its points aligned to the warped
-    reference (:meth:`AnchorTracker._snap`; since session 23 where ``snap_dense`` is off
+    reference (:meth:`AnchorTracker._snap`; where ``snap_dense`` is off
     or fails): walk median 0.053 -> 0.039 %, p95 0.42 ->
     0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
     On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
@@ -190,9 +190,9 @@ class TrackerConfig:
     snap_dense: bool = True
     """Align each tracked frame densely (ECC, every pixel's intensity) from where its
     tracked points put the reference, before the corner snap, which is the fallback where
-    the dense alignment fails (:meth:`AnchorTracker._snap_dense`; session 23, BENCHMARKS.md
-    run AH).  A smooth or dark picture is pinned down by every pixel better than by its
-    few corners, as at the registrations' polish.  Off in keyframe mode with
+    the dense alignment fails (:meth:`AnchorTracker._snap_dense`).  A smooth or dark
+    picture is pinned down by every pixel better than by its few corners, as at the
+    registrations' polish.  Off in keyframe mode with
     ``MapConfig.keyframe_polish``."""
     snap_dense_iterations: int = 10
     """Most ECC iterations of that alignment (count): it starts within a pixel, and 2, 5,
