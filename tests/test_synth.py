@@ -14,7 +14,7 @@ from gazemap.synth.motion import Trajectory
 from gazemap.synth.scenes import build_scene
 from gazemap.synth.score import score_mapping, true_homographies
 from gazemap.tracking.homography import apply
-from gazemap.video import VideoReader
+from gazemap.video import VideoReader, probe
 
 
 def _poses(rec, kind):
@@ -134,14 +134,14 @@ def test_eye_stays_within_35_degrees_of_the_head(render):
         assert truth["eye_in_head_deg"].max() <= 35.0, scene
 
 
-@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back"])
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back", "closeup"])
 def test_every_scene_renders_with_truth(render, scene):
     rec = render(scene, seconds=1.5, size=(160, 90))
     for name in ("scene.mp4", "gaze.csv", "camera.json", "scene_timestamps.csv", "truth/gaze.csv",
                  "truth/frames.csv", "truth/poses.csv", "truth/keyframe_aois.json",
                  "truth/scene.json"):
         assert (rec / name).is_file(), name
-    assert len(list((rec / "references").glob("*.png"))) >= 5
+    assert len(list((rec / "references").glob("*.png"))) >= (1 if scene == "closeup" else 5)
     gaze = pd.read_csv(rec / "gaze.csv")
     assert 1 / np.median(np.diff(gaze["timestamp"])) >= 60
 
@@ -197,7 +197,7 @@ def test_bad_options_and_progress(tmp_path):
     assert calls[-1] == (9, 9)
 
 
-@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back"])
+@pytest.mark.parametrize("scene", ["calm", "fast", "crowd", "walk", "walk_back", "closeup"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_eye_limit_and_fixations_over_whole_plans(scene, seed):
     sc, secs = build_scene(scene, None, seed)
@@ -233,3 +233,27 @@ def test_scores_drift_overall_and_per_reference(tmp_path):
     assert s["f1"] == 1.0 and s["located"] == 1.0
     assert s["drift_ratio"] == pytest.approx(12.0 / 2.0)  # first fifth all a, last fifth b's 12 px
     assert s["drift_per_reference"] == pytest.approx(np.median([1.0, 2.0]))  # a: 1, b: 12 / 6
+
+
+def test_the_closeup_scene_fills_the_view_leaves_it_in_part_and_is_passed_in_front_of(render):
+    rec = render("closeup", seconds=8.0, size=(320, 180), seed=1)
+    frames = pd.read_csv(rec / "truth" / "frames.csv")
+    share = frames["area_px"] / (320 * 180)
+    assert share.max() > 0.65 and share.min() < 0.5  # near enough to fill most of the view, and farther
+    assert (frames["in_view_fraction"] < 0.95).mean() > 0.2  # its edges leave the view
+    hidden = frames["visible_fraction"] < frames["in_view_fraction"] - 0.02
+    assert hidden.any()  # a passer-by in front
+    truth = pd.read_csv(rec / "truth" / "gaze.csv", keep_default_na=False)
+    assert 0.5 < (truth["aoi"] == "coffee").mean() < 1.0  # on it mostly, past its edges at times
+
+
+@pytest.mark.parametrize(("lens", "size"), [("neon", (1600, 1200)), ("invisible", (1088, 1080))])
+def test_device_lenses_render_at_their_own_size(tmp_path, lens, size):
+    from gazemap.synth.make import LENSES
+
+    out = synthesize(tmp_path / lens, SynthOptions(scene="calm", seconds=0.2, lens=lens))
+    cam = json.loads((out / "camera.json").read_text())
+    assert (cam["width"], cam["height"]) == size and cam["model"] == "pinhole"
+    np.testing.assert_allclose(cam["camera_matrix"], LENSES[lens].camera_matrix)
+    np.testing.assert_allclose(cam["dist_coeffs"], LENSES[lens].dist_coeffs)
+    assert probe(out / "scene.mp4").width == size[0]

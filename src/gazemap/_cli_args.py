@@ -132,10 +132,12 @@ def parser() -> argparse.ArgumentParser:
     syn.add_argument("--scene", default="calm", help="scene name (see --list); default calm")
     syn.add_argument("--list", action="store_true", help="list the scenes and exit")
     syn.add_argument("--seconds", type=float, help="duration (default: the scene's own)")
-    syn.add_argument("--size", type=_size, default=(1280, 720), help="WxH, default 1280x720")
+    syn.add_argument("--size", type=_size, help="WxH, default the lens's own (1280x720 for fisheye "
+                     "and pinhole, 1600x1200 neon, 1088x1080 invisible)")
     syn.add_argument("--seed", type=int, default=0)
-    syn.add_argument("--lens", choices=("fisheye", "pinhole"), default="fisheye",
-                     help="fisheye: the thesis's calibration (default); pinhole: radial-tangential")
+    syn.add_argument("--lens", choices=("fisheye", "pinhole", "neon", "invisible"), default="fisheye",
+                     help="fisheye: the thesis's calibration (default); pinhole: radial-tangential; "
+                     "neon: the shared Neon recording's scene camera; invisible: an Invisible-like one")
     syn.add_argument("--gaze-rate", type=float, default=120.0, help="Hz, default 120")
     syn.add_argument("--force", action="store_true", help="write into a folder that holds other "
                      "files (they are kept; none is deleted)")

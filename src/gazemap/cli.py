@@ -74,8 +74,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         raise GazemapError("an output folder is required (or --list)")
     from .progress import ProgressBar
 
-    opt = SynthOptions(scene=args.scene, seconds=args.seconds, width=args.size[0],
-                       height=args.size[1], seed=args.seed, gaze_rate=args.gaze_rate, lens=args.lens)
+    width, height = args.size or (0, 0)
+    opt = SynthOptions(scene=args.scene, seconds=args.seconds, width=width, height=height,
+                       seed=args.seed, gaze_rate=args.gaze_rate, lens=args.lens)
     synthesize(args.out, opt, ProgressBar(f"rendering {args.scene}"), force=args.force)
     print(f"wrote {args.out} (scene {args.scene}; truth in {args.out / 'truth'}, "
           f"reference images in {args.out / 'references'})")

@@ -31,8 +31,8 @@ class SynthOptions:
 
     scene: str = "calm"
     seconds: float | None = None  # None: the scene's default (20 s; the walks 64 s)
-    width: int = 1280
-    height: int = 720
+    width: int = 0  # 0: the lens's own size (1280x720 for the default fisheye)
+    height: int = 0
     seed: int = 0
     fps: float = 30.0
     gaze_rate: float = 120.0  # Hz
@@ -41,7 +41,7 @@ class SynthOptions:
     gaze_noise_deg: float = 0.15  # angular sd of gaze noise
     low_confidence_share: float = 0.02
     crf: int = 21  # H.264 quality
-    lens: str = "fisheye"  # "fisheye" (the thesis's calibration) or "pinhole" (radial-tangential)
+    lens: str = "fisheye"  # fisheye (the thesis's), pinhole, neon (1600x1200), invisible (1088x1080)
 
 
 def synthesize(out: str | Path, options: SynthOptions = SynthOptions(),

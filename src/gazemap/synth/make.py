@@ -34,18 +34,38 @@ PINHOLE_LENS = CameraModel("pinhole", 1280, 720, THESIS_CAMERA.camera_matrix,
 """A radial-tangential lens of about the thesis camera's field of view, for device
 formats that carry only that model (Neon, Invisible, Tobii)."""
 
+NEON_LENS = CameraModel("pinhole", 1600, 1200,
+                        np.array([[889.715, 0.0, 817.061], [0.0, 889.471, 612.895], [0.0, 0.0, 1.0]]),
+                        np.array([-0.13114, 0.10892, -0.000152, -0.000253, -0.000028, 0.17152, 0.05018,
+                                  0.02558]))
+"""The Neon scene camera of the recording in shared/data (its calibration.bin: 1600x1200,
+OpenCV's rational model with 8 coefficients)."""
+
+INVISIBLE_LENS = CameraModel("pinhole", 1088, 1080,
+                             np.array([[766.0, 0.0, 543.5], [0.0, 766.0, 539.5], [0.0, 0.0, 1.0]]),
+                             np.array([-0.13, 0.11, 0.0, 0.0, 0.0, 0.17, 0.05, 0.026]))
+"""A Pupil Invisible-like scene camera, 1088x1080: about its published 82 x 82 degrees
+(a focal length of 766 px with this barrel distortion); the shared Invisible recording
+carries no calibration, so this one is made up to fit, not measured."""
+
+LENSES = {"fisheye": THESIS_CAMERA, "pinhole": PINHOLE_LENS, "neon": NEON_LENS,
+          "invisible": INVISIBLE_LENS}
+"""Lenses ``gazemap synth --lens`` renders through, each at its own size unless another is
+given (then scaled to it)."""
+
 
 def synth_camera(opt: SynthOptions) -> CameraModel:
-    lens = {"fisheye": THESIS_CAMERA, "pinhole": PINHOLE_LENS}.get(opt.lens)
+    lens = LENSES.get(opt.lens)
     if lens is None:
-        raise ConfigError(f"lens must be fisheye or pinhole, not {opt.lens!r}")
-    return lens.scaled(opt.width, opt.height)
+        raise ConfigError(f"lens must be one of {', '.join(LENSES)}, not {opt.lens!r}")
+    return lens.scaled(opt.width or lens.width, opt.height or lens.height)
 
 
 def _check(opt: SynthOptions) -> None:
     if opt.scene not in SCENES:
         raise ConfigError(f"unknown scene {opt.scene!r} (known: {', '.join(SCENES)})")
-    if opt.width < 64 or opt.height < 36 or opt.width % 2 or opt.height % 2:
+    width, height = synth_camera(opt).width, synth_camera(opt).height
+    if width < 64 or height < 36 or width % 2 or height % 2:
         raise ConfigError("size must be at least 64x36 with even width and height")
     if opt.seconds is not None and not 0.2 <= opt.seconds <= 3600:
         raise ConfigError("seconds must be between 0.2 and 3600")
@@ -201,7 +221,7 @@ def _effects(img: np.ndarray, t: float, scene: Scene, opt: SynthOptions,
             band = np.zeros((h, 1, 1), np.float32)
             band[r0: r0 + int(h * rng.uniform(0.4, 0.9))] = float(rng.uniform(0.5, 0.85))
             img = img + (255 - img) * band
-    sigma = 0.5 * opt.width / 1280
+    sigma = 0.5 * synth_camera(opt).width / 1280
     if sigma > 0.3:
         img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), sigma)
     img = img + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(scene.noise_sigma)
@@ -327,7 +347,8 @@ def _scene_dict(scene: Scene, opt: SynthOptions, seconds: float) -> dict[str, An
     room = scene.room
     return {
         "scene": scene.name, "seed": opt.seed, "seconds": seconds,
-        "size": [opt.width, opt.height], "fps": opt.fps, "gaze_rate": opt.gaze_rate,
+        "size": [synth_camera(opt).width, synth_camera(opt).height], "fps": opt.fps,
+        "gaze_rate": opt.gaze_rate,
         "start_time": opt.start_time,
         "room": {"width": room.width, "depth": room.depth, "height": room.height},
         "paintings": [{"name": p.name, "wall": p.wall, "width_m": p.width, "height_m": p.height,

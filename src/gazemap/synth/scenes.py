@@ -11,6 +11,9 @@ walk       a walk of >= 60 s along a 24 m wall with eight paintings seen oblique
            one of them low in contrast
 walk_back  a walk of >= 60 s along the first 15 m of that wall and back: its first and
            last fifths see the same paintings, which is what a drift ratio compares
+closeup    one large painting (2.4 m wide) looked at from a step away (0.7-2.0 m): it
+           fills about 60-150 % of the view's width, the look wanders over it and past its
+           edges (it leaves the view in part), and people pass in front of it
 =========  ==============================================================================
 """
 
@@ -305,8 +308,48 @@ def walk_back(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
     return Scene("walk_back", room, plan, path, exposure_drift=0.08)
 
 
+def _closeup_targets(rng: np.random.Generator, room: Room) -> Targets:
+    """Places all over the one painting, one look in four past its left or right edge (the
+    picture then leaves the view in part); fixations near each place."""
+    p = room.paintings[0]
+
+    def targets(k: int, pos: Array) -> Target:  # noqa: ARG001
+        u = float(rng.choice([-0.2, 1.2])) if k % 4 == 3 else float(rng.uniform(0.1, 0.9))
+        v = float(rng.uniform(0.2, 0.8))
+
+        def point() -> Array:
+            du, dv = rng.normal(0, 0.06, 2)
+            return painting_point(room, p, float(np.clip(u + du, -0.3, 1.3)),
+                                  float(np.clip(v + dv, 0.05, 0.95)))
+
+        return (0 if 0 <= u <= 1 else None), point, painting_point(room, p, u, v)
+
+    return targets
+
+
+def closeup(rng: np.random.Generator, seconds: float, seed: int) -> Scene:
+    depth, h = 6.0, 3.2
+    people = []
+    t = 1.0
+    while t < seconds:  # a passer-by every 4-7 s, 0.35 m in front of the picture
+        leftwards = rng.random() < 0.5
+        speed = float(rng.uniform(0.8, 1.2))
+        direction = np.array([-1.0 if leftwards else 1.0, 0.0, 0.0])
+        people.append(Person(np.array([8.5 if leftwards else -0.5, 0.0, depth - 0.35]), direction, speed,
+                             t, t + 9.0 / speed, person_texture(rng, 200.0)))
+        t += float(rng.uniform(4.0, 7.0))
+    room = Room(8.0, depth, h, (_hang("coffee", 0, 4.0, 2.4, h),), tuple(people), seed)
+    # a step nearer (0.7 m: the picture overflows the view) and away (2.0 m), from 1.3 m
+    marks = [(0.0, 4.0, 1.3), (0.2, 3.9, 0.7), (0.45, 4.1, 0.7), (0.7, 4.2, 2.0), (1.0, 4.0, 1.3)]
+    path = Path(np.array([f * seconds for f, _, _ in marks[:-1]] + [1e6]),
+                np.array([[x, depth - d] for _, x, d in marks]))
+    plan = _plan(rng, room, path, seconds, _closeup_targets(rng, room), (1.5, 3.0), (30.0, 60.0))
+    return Scene("closeup", room, plan, path, exposure_drift=0.05)
+
+
 SCENES: dict[str, Callable[[np.random.Generator, float, int], Scene]] = {
     "calm": calm, "fast": fast, "crowd": crowd, "walk": walk, "walk_back": walk_back,
+    "closeup": closeup,
 }
 
 
@@ -314,7 +357,8 @@ def scene_names() -> list[str]:
     return list(SCENES)
 
 
-DEFAULT_SECONDS = {"calm": 20.0, "fast": 20.0, "crowd": 20.0, "walk": 64.0, "walk_back": 64.0}
+DEFAULT_SECONDS = {"calm": 20.0, "fast": 20.0, "crowd": 20.0, "walk": 64.0, "walk_back": 64.0,
+                   "closeup": 20.0}
 
 
 def build_scene(name: str, seconds: float | None, seed: int) -> tuple[Scene, float]:
