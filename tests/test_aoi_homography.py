@@ -92,6 +92,23 @@ def test_plausibility_judges_only_the_region_that_matters():
     assert plausible(frame_from_key, (1280, 720), 1280, 0.02, 8.0, corners=roi) == ""
 
 
+def test_a_reference_filling_the_view_is_judged_by_the_part_its_inliers_span():
+    """A picture seen from a step away with the head turned: its far edge lies behind the
+    camera's image plane, so the whole outline straddles the horizon; the part the
+    homography's inliers span (in view) is a plausible view, and a mirrored homography is
+    refused whatever its inliers."""
+    p = np.array([[500.0, 0, 640], [0, 500.0, 360], [0, 0, 1]])
+    a = np.radians(50)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    frame_from_ref = p @ rot @ np.linalg.inv(p)
+    seen = np.array([[440.0, 260], [840, 260], [840, 460], [440, 460], [600, 300]])
+    assert plausible(frame_from_ref, (1280, 720), 1280, 0.02, 8.0) == "reference straddles the horizon"
+    assert plausible(frame_from_ref, (1280, 720), 1280, 0.02, 8.0, seen=seen) == ""
+    mirrored = frame_from_ref @ np.array([[-1.0, 0, 1280], [0, 1, 0], [0, 0, 1]])  # about x = 640
+    assert plausible(mirrored, (1280, 720), 1280, 0.02, 8.0, seen=seen) == "outline mirrored"
+    assert plausible(frame_from_ref, (1280, 720), 1280, 0.02, 8.0, seen=seen[:3]) != ""  # too few
+
+
 def test_gaze_is_blended_from_the_frames_around_it():
     # frame k translates by (10 k, 0): a sample 30 % of the way from frame 2 to 3
     hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(5)])

@@ -1033,10 +1033,10 @@ class AnchorTracker:
             return Estimate(None, 0, len(frame_pts), "too few matches")
         und = self.camera.undistorted_from_raw(frame_pts, self.p)
         finite = np.isfinite(und).all(axis=1)
-        est, _ = estimate(und[finite], ref_pts[finite], cfg.ransac_px * self._px,
-                          cfg.min_inliers, cfg.min_inlier_ratio)
+        est, inl = estimate(und[finite], ref_pts[finite], cfg.ransac_px * self._px,
+                            cfg.min_inliers, cfg.min_inlier_ratio)
         if est:
-            est = self._validated(est, ref)
+            est = self._validated(est, ref, ref_pts[finite][inl])
         if est:
             s.h, s.since_anchor = est.h, 0
             if not self._refine(ref, s, gray, polish=self.cfg.polish):
@@ -1234,7 +1234,7 @@ class AnchorTracker:
         fin = np.isfinite(und).all(axis=1)
         est, inl = estimate(und[fin], ref_xy[fin], self.cfg.track_ransac_px * self._px, least, 0.5)
         if est:
-            est = self._validated(est, ref)
+            est = self._validated(est, ref, ref_xy[fin][inl])
         return est, np.nonzero(fin)[0][inl]
 
     def _flow_from_reference(self, ref: PreparedReference, s: _State, gray: NDArray[np.uint8],
@@ -1364,7 +1364,9 @@ class AnchorTracker:
         my = cv2.remap(ref[..., 1], mxg, myg, cv2.INTER_LINEAR)
         return mx, my
 
-    def _validated(self, est: Estimate, ref: PreparedReference) -> Estimate:
+    def _validated(self, est: Estimate, ref: PreparedReference, seen: Array | None = None) -> Estimate:
+        """``est``, or a failed estimate saying why its outline cannot be a view of the
+        reference; ``seen``: the reference points it rests on (see :func:`plausible`)."""
         assert est.h is not None
         try:
             frame_from_ref = np.linalg.inv(est.h)
@@ -1372,7 +1374,7 @@ class AnchorTracker:
             return Estimate(None, est.inliers, est.matches, "singular")
         why = plausible(frame_from_ref, ref.reference.size, self.camera.width * self.p[0, 0]
                         / self.camera.camera_matrix[0, 0], self.cfg.min_scale, self.cfg.max_anisotropy,
-                        ref.region)
+                        ref.region, seen)
         return Estimate(None, est.inliers, est.matches, why) if why else est
 
     def _outline_raw(self, ref: PreparedReference, h: Array) -> Array:

@@ -87,14 +87,38 @@ def image_corners(size: tuple[int, int]) -> Array:
     return box_corners(-0.5, -0.5, w - 0.5, h - 0.5)
 
 
+_BEYOND_VIEW = ("reference straddles the horizon", "corners at infinity", "view too oblique")
+"""What a large reference seen from near may show only beyond the view: its far corners
+behind the camera's image plane, or foreshortened by a wide angle."""
+
+
 def plausible(frame_from_ref: Array, ref_size: tuple[int, int], frame_width: float,
-              min_scale: float, max_anisotropy: float, corners: Array | None = None) -> str:
+              min_scale: float, max_anisotropy: float, corners: Array | None = None,
+              seen: Array | None = None) -> str:
     """Why the reference's projected outline cannot be a view of a plane ('' if it can):
     not convex or mirrored, the plane behind the camera, too small, or too oblique.
 
     ``corners`` (4, 2; TL TR BR BL, reference px) replace the image's corners where only
-    part of the reference is meant (a keyframe's region of interest)."""
+    part of the reference is meant (a keyframe's region of interest).  ``seen`` (N, 2):
+    the reference points the homography rests on (its inliers); where the whole outline
+    fails by what may lie beyond the view (a picture filling the view from a step away
+    has its far corners behind the camera's image plane, or foreshortened by a wide
+    angle), the box of the reference those points span is judged instead."""
     box = image_corners(ref_size) if corners is None else np.asarray(corners, np.float64).reshape(4, 2)
+    why = _outline_reason(frame_from_ref, box, frame_width, min_scale, max_anisotropy)
+    if why not in _BEYOND_VIEW or seen is None or len(seen) < 4:
+        return why
+    lo = np.maximum(np.min(seen, axis=0), box.min(axis=0))
+    hi = np.minimum(np.max(seen, axis=0), box.max(axis=0))
+    if np.any(hi <= lo):
+        return why
+    return _outline_reason(frame_from_ref, box_corners(lo[0], lo[1], hi[0], hi[1]), frame_width,
+                           min_scale, max_anisotropy)
+
+
+def _outline_reason(frame_from_ref: Array, box: Array, frame_width: float, min_scale: float,
+                    max_anisotropy: float) -> str:
+    """:func:`plausible`'s verdict on one outline ``box`` (4, 2) of reference pixels."""
     hom = np.column_stack([box, np.ones(4)]) @ frame_from_ref.T
     if np.any(hom[:, 2] <= 0) != np.all(hom[:, 2] <= 0):
         return "reference straddles the horizon"
