@@ -113,7 +113,7 @@ def test_an_older_output_without_a_manifest_is_recognised(tmp_path):
     for name in ("gaze.csv", "scene_gaze.csv", "aois.json", "a/gaze.csv", "a/homographies.csv"):
         (out / name).write_text("old")
     (out / "notes.txt").write_text("mine")
-    check_folder(out)  # no error
+    check_folder(out, "map")  # no error
     with owned_dir(out, "map") as tmp:
         (tmp / "b").mkdir()
         for name in ("gaze.csv", "run.json", "b/gaze.csv"):
@@ -131,3 +131,21 @@ def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path):
         raise RuntimeError("interrupted")
     assert (out / "gaze.csv").read_text() == "first"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_no_command_replaces_another_commands_files(tmp_path, calm_rec, capsys):
+    """A synthetic recording is synth's: map, even with --force, does not write its
+    gaze.csv over the recording's; export does not either."""
+    other = tmp_path / "other"
+    shutil.copytree(calm_rec, other)
+    before = (other / "gaze.csv").read_bytes()
+    ref = sorted((calm_rec / "references").glob("*.png"))[0]
+    for extra in ((), ("--force",)):
+        assert _map(calm_rec, other, tmp_path / "c", *extra, refs=[ref]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "gaze.csv" in err and "did not write" in err
+    assert (other / "gaze.csv").read_bytes() == before
+    with pytest.raises(ConfigError, match="not written by gazemap"):
+        with owned_file(other / "gaze.csv", "export") as tmp:
+            tmp.write_text("x")
+    assert (other / "gaze.csv").read_bytes() == before

@@ -117,7 +117,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     section = _section(rec, args)
     keep = _inputs(rec, args)
     names = [p.stem for p in args.reference] if args.reference else [f"keyframe_{args.keyframe}"]
-    check_folder(args.out, args.force, planned_files(names), keep)  # before the work
+    check_folder(args.out, "map", args.force, planned_files(names), keep)  # before the work
     cache = None if args.no_cache else (args.cache_dir or default_cache_dir())
     if args.method == "chain":
         from .mapping.chain import map_chain

@@ -5,12 +5,13 @@ Each folder gazemap writes into holds a manifest, ``.gazemap.json``: the relativ
 of every file a command wrote there, with the command's name (``map``, ``synth``,
 ``analyze``, ...).  The rules:
 
-- A file may be replaced where it does not exist yet, where the nearest manifest above
-  it lists it, or where its folder is an output of an older gazemap that kept no
-  manifest (recognised by its ``run.json`` or synthetic ``meta.json``); elsewhere only
-  with ``force``.
+- A file may be replaced by a command where it does not exist yet, where the nearest
+  manifest above it lists it as that command's, or where its folder is an output of an
+  older gazemap that kept no manifest (recognised by its ``run.json`` or synthetic
+  ``meta.json``); nowhere else.
 - A whole output (``map``, ``synth``) goes to a new or empty folder or to an earlier
-  gazemap output; a folder holding anything else is refused unless ``force``.  Into an
+  output of the same command; a folder holding anything else is refused unless
+  ``force``, which writes beside those files and still replaces none of them.  Into an
   earlier output only what the command writes is replaced; files its previous run wrote
   and this one does not (a reference no longer mapped) are removed; nothing else is.
 - A file that is an input of the job (``protect``) is never replaced, ``force`` or not.
@@ -95,7 +96,9 @@ def _owner(path: Path) -> tuple[Path, dict[str, str]] | None:
     return None
 
 
-def _may_replace(path: Path) -> bool:
+def _may_replace(path: Path, command: str) -> bool:
+    """Whether ``command`` may replace ``path``: it is new, or ``command`` wrote it (its
+    manifest says so), or it lies in an older gazemap output (no manifest)."""
     if not path.exists():
         return True
     owner = _owner(path)
@@ -104,7 +107,7 @@ def _may_replace(path: Path) -> bool:
     folder, files = owner
     if not (folder / MANIFEST).is_file():
         return True  # an older gazemap output: a file of a name gazemap writes is its own
-    return path.resolve().relative_to(folder).as_posix() in files
+    return files.get(path.resolve().relative_to(folder).as_posix()) == command
 
 
 def _check_protected(paths: Iterable[Path], protect: Iterable[Path]) -> None:
@@ -115,22 +118,37 @@ def _check_protected(paths: Iterable[Path], protect: Iterable[Path]) -> None:
                               "output elsewhere", p)
 
 
-def check_folder(out: Path, force: bool = False, planned: Iterable[str] = (),
+def check_folder(out: Path, command: str, force: bool = False, planned: Iterable[str] = (),
                  protect: Iterable[Path] = ()) -> None:
-    """Refuse ``out`` as a whole command's output folder unless it is new, empty, an
-    earlier gazemap output, or ``force`` is given (see the module's rules); and refuse it
-    where one of the ``planned`` files (relative paths) would replace an input."""
+    """Refuse ``out`` as the output folder of ``command`` unless it is new, empty or an
+    earlier output of ``command``, or ``force`` is given (see the module's rules); and
+    refuse it, ``force`` or not, where one of the ``planned`` files (relative paths)
+    would replace an input or a file ``command`` did not write."""
     out = Path(out)
     _check_protected([out / f for f in planned], protect)
     if out.exists() and not out.is_dir():
         raise ConfigError("is a file, not a folder", out)
-    if not out.is_dir() or force or _read_manifest(out) is not None or _legacy(out) is not None:
+    if not out.is_dir():
         return
-    others = sorted(p.name for p in out.iterdir())
+    _check_clashes(out, planned, command)
+    owned = _read_manifest(out) or _legacy(out) or {}
+    if force or command in owned.values():
+        return
+    others = sorted(p.name for p in out.iterdir() if p.name != MANIFEST)
     if others:
         shown = ", ".join(others[:4]) + (", ..." if len(others) > 4 else "")
-        raise ConfigError(f"holds files gazemap did not write ({shown}): choose a new or empty "
-                          "folder, or give --force to write beside them (nothing there is deleted)", out)
+        raise ConfigError(f"holds files gazemap {command} did not write ({shown}): choose a new or "
+                          "empty folder, or give --force to write beside them (nothing there is "
+                          "deleted or replaced)", out)
+
+
+def _check_clashes(out: Path, names: Iterable[str], command: str) -> None:
+    """Refuse where writing ``names`` (relative paths) into ``out`` would replace a file
+    that ``command`` did not write."""
+    clash = [f for f in names if (out / f).exists() and not _may_replace(out / f, command)]
+    if clash:
+        raise ConfigError(f"holds {', '.join(clash[:3])}, which gazemap {command} did not write and "
+                          "would replace: write the output elsewhere", out)
 
 
 def _record(path: Path, command: str) -> None:
@@ -152,7 +170,7 @@ def owned_file(path: Path, command: str, suffix: str = ".part", force: bool = Fa
     listed in the folder's manifest once written."""
     path = Path(path)
     _check_protected([path], protect)
-    if not force and not _may_replace(path):
+    if not force and not _may_replace(path, command):
         raise ConfigError("exists and was not written by gazemap: move it away or write elsewhere",
                           path)
     with atomic_file(path, suffix) as tmp:
@@ -184,13 +202,15 @@ def owned_dir(out: Path, command: str, force: bool = False,
     removed and ``out`` is left as it was.
     """
     out = Path(out)
-    check_folder(out, force)
+    check_folder(out, command, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
     try:
         yield tmp
         written = _files(tmp)
         _check_protected([out / f for f in written], protect)
+        if out.is_dir():
+            _check_clashes(out, written, command)  # before anything is moved
         if not out.exists() or (out.is_dir() and not any(out.iterdir())):
             if out.exists():
                 out.rmdir()
