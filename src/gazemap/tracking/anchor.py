@@ -748,12 +748,12 @@ class AnchorTracker:
         else:
             return None
         centre, shift = shifts[agree, :2], shifts[agree, 2:4]
+        ref_xy = _ref_coords(mx, my, centre - [x0, y0]).astype(np.float64)
         out = self._moved(ref, h, moved)
-        if out is None or not self._validated(Estimate(out, n, n), ref):
+        if out is None or not self._validated(Estimate(out, n, n), ref, ref_xy):
             return None
         frame_xy = centre + shift
         change = float(np.linalg.norm(centre @ moved[:, :2].T + moved[:, 2] - centre, axis=1).max())
-        ref_xy = _ref_coords(mx, my, centre - [x0, y0]).astype(np.float64)
         return out, frame_xy, ref_xy, share, change
 
     def _moved(self, ref: PreparedReference, h: Array, affine: Array) -> Array | None:
@@ -949,7 +949,7 @@ class AnchorTracker:
         und = self.camera.undistorted_from_raw(s.raw.reshape(-1, 2), self.p)
         est, inl = estimate(und, s.ref, cfg.track_ransac_px * self._px, cfg.min_kept, 0.5)
         if est:
-            est = self._validated(est, ref)
+            est = self._validated(est, ref, s.ref[inl])
         if not est:
             return 0
         self._keep(s, inl)
