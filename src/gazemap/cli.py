@@ -127,7 +127,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
         name = f"keyframe_{args.keyframe}"
         raw = load_aois(args.aois, [name]) if args.aois else None
         result = map_chain(rec, args.keyframe, raw, frames=section, cache_dir=cache,
-                           progress=ProgressBar("chaining"))
+                           progress=ProgressBar("chaining"), config=MapConfig(occlusion_check=args.occlusion))
         return _written(result, args, keep)
     config = MapConfig(workers=args.workers, occlusion_check=args.occlusion)
     if args.keyframe is not None:
