@@ -70,6 +70,7 @@ def read_table(path: Path, required: Sequence[str], sep: str | None = ",") -> pd
             row = int(np.argmax(bad.to_numpy()))
             raise FormatError(f"column {col!r} is not numeric in data row {row + 1}", path)
         df[col] = values
+    df.attrs["delimiter"] = sep  # as given or found
     return df
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from ._io import atomic_file
 from .errors import ConfigError
 
-__all__ = ["MANIFEST", "check_folder", "owned_file", "owned_dir", "owned_files"]
+__all__ = ["MANIFEST", "check_folder", "owned_file", "owned_dir"]
 
 MANIFEST = ".gazemap.json"
 _LOCK = threading.Lock()  # manifests are read, changed and rewritten under it
@@ -176,12 +176,6 @@ def owned_file(path: Path, command: str, suffix: str = ".part", force: bool = Fa
     with atomic_file(path, suffix) as tmp:
         yield tmp
     _record(path, command)
-
-
-def owned_files(paths: Iterable[Path], command: str) -> None:
-    """Record ``paths`` (just written by ``command``) in their manifests."""
-    for p in paths:
-        _record(Path(p), command)
 
 
 def _files(root: Path) -> list[str]:

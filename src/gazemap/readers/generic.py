@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .._io import DELIMITERS, read_table, sniff_delimiter
+from .._io import DELIMITERS, read_table
 from ..camera import load_camera
 from ..errors import ConfigError, ConsistencyError, FormatError
 from ..recording import Recording
@@ -89,9 +89,9 @@ def read_generic_options(opt: GenericOptions) -> Recording:
     gaze, video = Path(opt.gaze), require(Path(opt.video), "video")
     cols = opt.columns
     info = probe(video)
-    sep = sniff_delimiter(require(gaze, "gaze file"))
     need = [cols[k] for k in ("time", "x", "y", "confidence", "frame") if k in cols]
-    df = read_table(gaze, need, sep=None)
+    df = read_table(require(gaze, "gaze file"), need, sep=None)
+    sep = df.attrs["delimiter"]
     ft = info.frame_times - info.frame_times[0]
     t, how = _times(df, cols, opt, ft, gaze)
     x, y = df[cols["x"]].to_numpy(np.float64), df[cols["y"]].to_numpy(np.float64)

@@ -64,7 +64,8 @@ def synth_camera(opt: SynthOptions) -> CameraModel:
 def _check(opt: SynthOptions) -> None:
     if opt.scene not in SCENES:
         raise ConfigError(f"unknown scene {opt.scene!r} (known: {', '.join(SCENES)})")
-    width, height = synth_camera(opt).width, synth_camera(opt).height
+    camera = synth_camera(opt)
+    width, height = camera.width, camera.height
     if width < 64 or height < 36 or width % 2 or height % 2:
         raise ConfigError("size must be at least 64x36 with even width and height")
     if opt.seconds is not None and not 0.2 <= opt.seconds <= 3600:
