@@ -127,6 +127,22 @@ def parser() -> argparse.ArgumentParser:
     ca.add_argument("--max-views", type=int, default=40)
     ca.add_argument("--out", type=Path, help="camera.json to write (default: beside the video)")
 
+    ba = sub.add_parser("batch", help="map a whole study (a TOML file) in parallel, resumable",
+                        description="Map every recording of a study file onto its references, "
+                        "analyze it, and write the study's tables, heatmaps and report.  Work runs on "
+                        "Dask: a local cluster of processes, or an existing scheduler.  Finished tasks "
+                        "are not run again; a changed input reruns only what it touches.")
+    ba.add_argument("study", type=Path, help="study file (TOML; see docs/batch.md)")
+    ba.add_argument("--out", type=Path, required=True, help="output folder: new, empty or an "
+                    "earlier output of this command")
+    ba.add_argument("--workers", type=_count, default=0,
+                    help="local worker processes (default: one per core, at most 8)")
+    ba.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786): run "
+                    "there instead; every worker must see the study's files at the same paths")
+    ba.add_argument("--dry-run", action="store_true", help="print what would run and why, run nothing")
+    ba.add_argument("--force", action="store_true", help="write into a folder that holds other "
+                    "files (they are kept; none is deleted)")
+
     syn = sub.add_parser("synth", help="render a synthetic recording with exact truth")
     syn.add_argument("out", type=Path, nargs="?")
     syn.add_argument("--scene", default="calm", help="scene name (see --list); default calm")

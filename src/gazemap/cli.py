@@ -325,10 +325,31 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import dry_run_lines, plan_study, read_study, run_study
+
+    study = read_study(args.study)
+    if args.dry_run:
+        for line in dry_run_lines(plan_study(study, args.out)):
+            print(line)
+        return 0
+    run = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler, force=args.force)
+    minutes = run.planned.minutes
+    mapped = [n for n in minutes if n not in run.failures]
+    print(f"study: {len(minutes) + len(run.planned.failures)} recordings, {len(mapped)} mapped, "
+          f"{len(run.failures)} failed; {sum(minutes[n] for n in mapped):.1f} minutes of video")
+    for name, error in run.failures.items():
+        print(f"  {name}: failed: {error}")
+    print(f"ran {len(run.ran)} tasks ({len(run.skipped)} done before) in {run.seconds:.1f} s"
+          + (f", {run.frames / run.seconds:.1f} frames/s registered" if run.frames and run.seconds else ""))
+    print(f"wrote {args.out}")
+    return 1 if run.failures else 0
+
+
 COMMANDS = {
     "info": _cmd_info, "map": _cmd_map, "precompute": _cmd_precompute, "synth": _cmd_synth,
     "calibrate": _cmd_calibrate, "analyze": _cmd_analyze, "export": _cmd_export, "video": _cmd_video,
-    "heatmap": _cmd_heatmap, "evaluate": _cmd_evaluate, "report": _cmd_report,
+    "heatmap": _cmd_heatmap, "evaluate": _cmd_evaluate, "report": _cmd_report, "batch": _cmd_batch,
 }
 
 

@@ -50,7 +50,8 @@ from .cache import ChunkCache, digest, fingerprint_file
 from .clock import CLOCK_NOTE
 from .occlusion import OcclusionConfig, ReferencePyramid, changing_content, firm_samples, patch_scores
 
-__all__ = ["MapConfig", "MappingResult", "map_recording", "STATUSES"]
+__all__ = ["MapConfig", "MappingResult", "map_recording", "register_chunks", "chunk_numbers",
+           "cache_keys", "recording_digest", "reference_digest", "keyed_settings", "STATUSES"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 STATUSES = ("mapped", "off_reference", "not_visible", "occluded", "low_confidence", "outside_video")
@@ -200,6 +201,59 @@ def map_recording(
     return result
 
 
+def cache_keys(rec: Recording, references: Sequence[Reference], config: MapConfig) -> dict[str, str]:
+    """The cache key of each reference's registrations in ``rec``: one cache entry per
+    reference and chunk.  A reference's results do not depend on the other references
+    (nor on its name), so adding one, or another ROI's plane, leaves the others' entries
+    valid; they do depend on the gaze (the search looks around it, the occlusion checks
+    read it) and on every setting but those in ``_NOT_KEYED``."""
+    common = digest("anchor-v19", recording_digest(rec), keyed_settings(config))
+    return {r.name: digest(common, reference_digest(r)) for r in references}
+
+
+def recording_digest(rec: Recording) -> str:
+    """A digest of what registration reads of a recording: the video's content, the
+    frame and gaze times, the gaze and the camera."""
+    g = rec.gaze
+    return digest(fingerprint_file(rec.video_path), rec.frame_times, g.timestamps, g.xy,
+                  g.confidence, rec.camera.to_dict())
+
+
+def reference_digest(ref: Reference) -> str:
+    """A digest of a reference's image and mask (not its name)."""
+    return digest(ref.image, ref.mask)
+
+
+def keyed_settings(config: MapConfig) -> dict[str, Any]:
+    """The settings the per-frame registrations depend on."""
+    return {k: v for k, v in config.to_dict().items() if k not in _NOT_KEYED}
+
+
+def chunk_numbers(frame_count: int, config: MapConfig, frames: tuple[int, int] | None = None) -> range:
+    """The numbers of the work chunks that frames ``frames`` (first, stop) lie in."""
+    f0, f1 = frames if frames is not None else (0, frame_count)
+    size = config.tracker.chunk_frames
+    return range(f0 // size, (f1 - 1) // size + 1)
+
+
+def register_chunks(recording: Recording, references: Sequence[Reference | str | Path],
+                    chunks: Sequence[int], *, config: MapConfig = MapConfig(), cache_dir: Path,
+                    progress: Progress | None = None,
+                    cancel: Callable[[], bool] | None = None) -> int:
+    """Register the frames of the work chunks ``chunks`` (:func:`chunk_numbers`) to
+    ``references`` and keep the results in the cache at ``cache_dir``, where they are not
+    there already; :func:`map_recording` with the same cache and settings then reads them
+    instead of computing them.  Each chunk starts with a fresh search, so chunks can be
+    computed apart (on a cluster) and give what one job would.  Returns the number of
+    chunk-reference pairs computed."""
+    check_clock(recording)
+    loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
+    prepared = [prepare_reference(r, config.tracker) for r in loaded]
+    p = recording.camera.undistorted_camera_matrix(config.balance)
+    job = _Job(recording, prepared, p, config, Path(cache_dir), progress, cancel)
+    return job.precompute(chunks)
+
+
 def finish(result: MappingResult, rec: Recording) -> None:
     """Add what analyses and videos need later: the recording, its camera and clock, and
     the input gaze in raw scene pixels."""
@@ -237,15 +291,8 @@ class _Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        # one cache entry per reference and chunk: a reference's results do not depend on
-        # the other references (nor on its name), so adding one, or another ROI's plane,
-        # leaves the others' entries valid
-        common = digest("anchor-v19", fingerprint_file(rec.video_path), rec.frame_times,
-                        g.timestamps, g.xy, g.confidence, rec.camera.to_dict(),
-                        {k: v for k, v in config.to_dict().items() if k not in _NOT_KEYED})
-        self.caches = {r.reference.name: ChunkCache(cache_dir, digest(common, r.reference.image,
-                                                                       r.reference.mask))
-                       for r in prepared}
+        keys = cache_keys(rec, [r.reference for r in prepared], config)
+        self.caches = {n: ChunkCache(cache_dir, key) for n, key in keys.items()}
 
     def run(self, f0: int, f1: int) -> tuple[dict[str, Array], dict[str, NDArray[np.int8]],
                                              dict[str, NDArray[np.int32]], dict[str, Array],
@@ -289,6 +336,18 @@ class _Job:
         sl = slice(f0 - c_start, f1 - c_start)
         return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
                 {n: inl[n][sl] for n in names}, occl, (cached, from_cache))
+
+    def precompute(self, numbers: Sequence[int]) -> int:
+        """Compute the chunks ``numbers`` not in the cache yet and cache them; the number
+        of chunk-reference pairs computed."""
+        names = [r.reference.name for r in self.prepared]
+        chunks = {c: {n: self.caches[n].load(c) for n in names} for c in sorted(set(numbers))}
+        todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
+        missing = sum(d is None for data in chunks.values() for d in data.values())
+        self._done, self._total = 0, sum(b - a for a, b in map(self._span, todo))
+        for run in _runs(todo, 1):
+            self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
+        return missing
 
     def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
         """Compute ``runs`` in a pool of threads (OpenCV and the decoder release Python's

@@ -85,8 +85,9 @@ def write_result(result: MappingResult, out: Path, force: bool = False,
             {"name": a.name, "reference": a.reference, "corners": a.corners.tolist(),
              **({"dynamic": True} if a.dynamic else {})} for a in result.aois]}
         (tmp / "aois.json").write_text(json.dumps(aois, indent=2) + "\n")
-        run = {**result.run, "timings": {**result.run.get("timings", {}),
-                                         "write_s": time.perf_counter() - t}}
+        run = dict(result.run)
+        if "timings" in run:  # a batch keeps its timings apart, so that outputs repeat exactly
+            run["timings"] = {**run["timings"], "write_s": time.perf_counter() - t}
         (tmp / "run.json").write_text(json.dumps(run, indent=2, default=str) + "\n")
     return out
 

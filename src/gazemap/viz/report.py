@@ -23,12 +23,12 @@ from ..mapping.engine import MappingResult
 from ..ownership import owned_file
 from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_scanpath, sample_density
 
-__all__ = ["report_html", "write_report"]
+__all__ = ["report_html", "write_report", "html_table", "png_uri", "REPORT_CSS"]
 
 _STATUS_FILL = {"mapped": "#2ca02c", "occluded": "#ff7f0e", "off_reference": "#ffd92f",
                 "not_visible": "#d62728", "low_confidence": "#9e9e9e", "outside_video": "#e0e0e0"}
 _PALETTE = ["#1f77b4", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
-_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1300px;color:#222}
+REPORT_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1300px;color:#222}
 table{border-collapse:collapse;font-size:.85em;width:100%}
 td,th{border:1px solid #ccc;padding:.25em .4em;text-align:right}th{background:#f3f3f3;white-space:normal}
 td:first-child,th:first-child{text-align:left}
@@ -37,7 +37,7 @@ figure{display:inline-block;margin:.5em}img{max-width:340px;border:1px solid #cc
 margin-right:.3em;vertical-align:middle}"""
 
 
-def _png(img: NDArray[np.uint8], max_side: int = 800) -> str:
+def png_uri(img: NDArray[np.uint8], max_side: int = 800) -> str:
     scale = min(1.0, max_side / max(img.shape[:2]))
     if scale < 1:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
@@ -46,12 +46,16 @@ def _png(img: NDArray[np.uint8], max_side: int = 800) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
 
 
-def _table(df: pd.DataFrame) -> str:
+def html_table(df: pd.DataFrame, links: dict[str, str] | None = None) -> str:
+    """``df`` as an HTML table; ``links``: a first-column value -> the address it links to."""
     # headers with spaces, not underscores, so that long ones wrap and every column shows
     head = "".join(f"<th>{html.escape(str(c).replace('_', ' '))}</th>" for c in df.columns)
     body = []
+    links = links or {}
     for row in df.itertuples(index=False, name=None):
-        cells = "".join(f"<td>{_fmt(v)}</td>" for v in row)
+        cells = "".join(f'<td><a href="{html.escape(links[v])}">{_fmt(v)}</a></td>'
+                        if k == 0 and isinstance(v, str) and v in links else f"<td>{_fmt(v)}</td>"
+                        for k, v in enumerate(row))
         body.append(f"<tr>{cells}</tr>")
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
@@ -161,7 +165,7 @@ def _quality(result: MappingResult) -> str:
                                   "ROIs": [", ".join(v["aois"]) for v in planes.values()],
                                   "located in (share of frames)": [f"{v['share_of_frames_located']:.1%}"
                                                                    for v in planes.values()]})
-            parts.append("<p>Each ROI's plane:</p>" + _table(table))
+            parts.append("<p>Each ROI's plane:</p>" + html_table(table))
     return "".join(parts)
 
 
@@ -175,7 +179,7 @@ def _heatmaps(result: MappingResult, analysis: Analysis, config: HeatmapConfig) 
                                                                           ref.size, sigma), config)),
                 ("scanpath", render_scanpath(ref.image, analysis.fixations, ref.name))]
         parts.append(f"<h3>{html.escape(ref.name)}</h3>" + "".join(
-            f'<figure><img alt="{html.escape(ref.name)} {k}" src="{_png(img)}"><figcaption>{k}'
+            f'<figure><img alt="{html.escape(ref.name)} {k}" src="{png_uri(img)}"><figcaption>{k}'
             f"</figcaption></figure>" for k, img in figs))
     return "".join(parts)
 
@@ -184,13 +188,13 @@ def report_html(result: MappingResult, analysis: Analysis,
                 config: HeatmapConfig = HeatmapConfig()) -> str:
     sections = [("summary", "Summary", _summary(result)),
                 ("quality", "Mapping quality", _quality(result)),
-                ("metrics", "AOI metrics", _table(analysis.aoi_metrics)),
+                ("metrics", "AOI metrics", html_table(analysis.aoi_metrics)),
                 ("timeline", "Timeline of AOI hits and statuses", _timeline(result)),
                 ("heatmaps", "Heatmaps and scanpaths", _heatmaps(result, analysis, config))]
     body = "".join(f'<section id="{sid}"><h2>{title}</h2>{content}</section>'
                    for sid, title, content in sections)
     return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>gazemap report"
-            f"</title><style>{_CSS}</style></head><body><h1>gazemap report</h1>{body}</body></html>\n")
+            f"</title><style>{REPORT_CSS}</style></head><body><h1>gazemap report</h1>{body}</body></html>\n")
 
 
 def write_report(result: MappingResult, analysis: Analysis, path: Path,
