@@ -103,8 +103,8 @@ def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
-    from .errors import ConfigError
-    from .mapping import AOI, MapConfig, load_aois, map_keyframe, map_recording, planned_files
+    from .mapping import MapConfig, load_aois, map_keyframe, map_recording, planned_files
+    from .mapping.aoi import reference_aois
     from .mapping.cache import default_cache_dir
     from .ownership import check_folder
     from .progress import ProgressBar
@@ -137,12 +137,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
                               progress=ProgressBar("mapping"), config=config)
         return _written(result, args, keep)
     refs = [load_reference(p) for p in args.reference]
-    entries = load_aois(args.aois, [r.name for r in refs]) if args.aois else []
-    if any(a.get("space") == "raw" for a in entries):
-        raise ConfigError("holds AOIs in raw scene-frame pixels (a keyframe's): use it with "
-                          "--keyframe, or give corners on the reference images", args.aois)
-    aois = [AOI(a["name"], a["reference"], a["corners"], a.get("dynamic", False)) for a in entries]
-    result = map_recording(rec, refs, aois or None, frames=section, cache_dir=cache,
+    aois = reference_aois(args.aois, [r.name for r in refs]) if args.aois else None
+    result = map_recording(rec, refs, aois, frames=section, cache_dir=cache,
                            progress=ProgressBar("mapping"), config=config)
     return _written(result, args, keep)
 
@@ -326,6 +322,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
+    import json
+
     from .batch import dry_run_lines, plan_study, read_study, run_study
 
     study = read_study(args.study)
@@ -338,6 +336,11 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     mapped = [n for n in minutes if n not in run.failures]
     print(f"study: {len(minutes) + len(run.planned.failures)} recordings, {len(mapped)} mapped, "
           f"{len(run.failures)} failed; {sum(minutes[n] for n in mapped):.1f} minutes of video")
+    shares = json.loads((args.out / "summary.json").read_text()).get("share_mapped", {}) \
+        if (args.out / "summary.json").is_file() else {}
+    for name in minutes:
+        if name in shares:
+            print(f"  {name}: {minutes[name]:.1f} min, {shares[name]:.1%} of samples mapped")
     for name, error in run.failures.items():
         print(f"  {name}: failed: {error}")
     print(f"ran {len(run.ran)} tasks ({len(run.skipped)} done before) in {run.seconds:.1f} s"

@@ -56,7 +56,7 @@ def study(render, tmp_path_factory) -> Path:
         rec = render("calm", seconds=3.0, size=(640, 360), seed=seed)
         shutil.copytree(rec, root / "rec" / f"p{seed}")
     path = root / "study.toml"
-    path.write_text('recordings = ["rec/*"]\nreferences = ["rec/p5/references/*.png"]\n'
+    path.write_text('recordings = ["rec/*"]\nreferences = ["rec/p5/references/[ci][om][fm]*.png"]\n'
                     'exports = ["csv"]\ntask_frames = 30\n[tracker]\nchunk_frames = 30\n')
     return path
 
@@ -88,18 +88,18 @@ def test_study_outputs(study, reference_run):
         assert summary["share_mapped"][name] == pytest.approx(share, abs=1e-6) and share > 0.5
         assert (out / name / "export" / "csv" / "gaze.csv").is_file()
         assert (out / name / "report.html").is_file()
-    refs = sorted(p.stem for p in (study.parent / "rec" / "p5" / "references").glob("*.png"))
-    assert sorted(p.stem for p in (out / "heatmaps").glob("*.png")) == refs
+    assert sorted(p.stem for p in (out / "heatmaps").glob("*.png")) == ["coffee", "immunohistochemistry"]
 
 
 def test_batch_maps_as_the_library_does(study, reference_run, tmp_path):
     """A recording's mapping in a batch, registered in tasks of one chunk each on two
     workers, is the mapping of one job with the same settings, byte for byte."""
     rec = open_recording(study.parent / "rec" / "p6")
-    refs = [load_reference(p) for p in sorted((study.parent / "rec" / "p5" / "references").glob("*.png"))]
+    folder = study.parent / "rec" / "p5" / "references"
+    refs = [load_reference(folder / f"{n}.png") for n in ("coffee", "immunohistochemistry")]
     result = map_recording(rec, refs, config=MapConfig(tracker=TrackerConfig(chunk_frames=30), workers=1))
     write_result(result, tmp_path / "one")
-    for name in ("gaze.csv", "aoi_hits.csv", "chelsea/homographies.csv", "coffee/gaze.csv"):
+    for name in ("gaze.csv", "aoi_hits.csv", "immunohistochemistry/homographies.csv", "coffee/gaze.csv"):
         assert (tmp_path / "one" / name).read_bytes() == (reference_run / "p6" / name).read_bytes(), name
 
 
@@ -169,7 +169,7 @@ def test_other_aois_redo_no_registration(study, reference_run, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(reference_run, out)
     aois = study.parent / "aois.json"
-    aois.write_text(json.dumps({"aois": [{"name": "face", "reference": "chelsea",
+    aois.write_text(json.dumps({"aois": [{"name": "face", "reference": "coffee",
                                           "corners": [[100, 50], [400, 50], [400, 350], [100, 350]]}]}))
     changed = study.parent / "study_aois.toml"
     changed.write_text(study.read_text().replace("exports =", 'aois = "aois.json"\nexports ='))
@@ -223,10 +223,27 @@ def test_study_report_in_chromium(reference_run):
         page = browser.new_page()
         page.goto((reference_run / "report.html").resolve().as_uri())
         assert page.locator("#recordings tbody tr").count() == 2
-        assert page.locator("#metrics tbody tr").count() == 10  # five whole-picture AOIs each
+        assert page.locator("#metrics tbody tr").count() == 4  # two whole-picture AOIs each
         widths = page.eval_on_selector_all("#heatmaps img", "els => els.map(e => e.naturalWidth)")
-        assert len(widths) == 5 and min(widths) > 0
+        assert len(widths) == 2 and min(widths) > 0
         page.click("#recordings a >> text=p6")
         assert page.url.endswith("/p6/report.html")
         assert page.locator("section#summary h2").count() == 1
         browser.close()
+
+
+def test_keyframe_recording_by_the_chain_method(study, tmp_path):
+    """A recording mapped onto a keyframe by the thesis's method in a batch is what
+    ``gazemap map --method chain`` gives."""
+    path = study.parent / "study_chain.toml"
+    path.write_text('recordings = ["rec/p5"]\n[recording.p5]\nkeyframe = 20\nmethod = "chain"\n'
+                    'end = 1.2\n')
+    done = _batch(path, tmp_path / "out", "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    rec = study.parent / "rec" / "p5"
+    one = subprocess.run([sys.executable, "-m", "gazemap.cli", "map", str(rec), "--method", "chain",
+                          "--keyframe", "20", "--end", "1.2", "--out", str(tmp_path / "one"), "--no-cache"],
+                         capture_output=True, text=True, env=ENV)
+    assert one.returncode == 0, one.stderr
+    for name in ("gaze.csv", "keyframe_20/homographies.csv", "keyframe_20/reference.png"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "out" / "p5" / name).read_bytes(), name

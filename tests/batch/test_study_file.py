@@ -111,3 +111,24 @@ def test_cli_bad_study_one_line_exit_2(folders, capsys):
     err = capsys.readouterr().err.strip()
     assert err == f"gazemap: error: {path}: line 3: report: must be true or false, not 'yes'"
     assert not (folders / "out").exists()
+
+
+def test_keyframe_recordings_need_no_references(folders):
+    study = read_study(_study(folders, """
+recordings = ["rec/*"]
+references = ["refs/poster.png"]
+[recording.p01]
+keyframe = 120
+method = "chain"
+aois = "refs/shelf.png"
+"""))
+    p01, p02 = study.recordings
+    assert (p01.keyframe, p01.method, p01.references) == (120, "chain", ())
+    assert p01.aois == str(folders / "refs" / "shelf.png")
+    assert (p02.keyframe, p02.method) == (None, "anchor")
+
+
+def test_chain_needs_a_keyframe(folders):
+    path = _study(folders, 'recordings = ["rec/*"]\nreferences = ["refs/*.png"]\nmethod = "chain"\n')
+    with pytest.raises(ConfigError, match="line 3: method: the chain method maps onto a keyframe"):
+        read_study(path)

@@ -119,6 +119,10 @@ def _recording_tasks(study: Study, plan: RecordingPlan, out: Path) -> tuple[list
     check_clock(rec)
     section = section_of(rec, plan)
     config = map_config(study, plan)
+    spec = {"name": plan.name, "route": plan.route, "out": str(out), "tracker": study.tracker,
+            "occlusion": plan.occlusion, "section": list(section or (0, rec.frame_count))}
+    if plan.keyframe is not None:
+        return _keyframe_tasks(study, plan, rec, config, spec)
     refs = [load_reference(p) for p in plan.references]
     names = [r.name for r in refs]
     if len(set(names)) != len(names):
@@ -132,8 +136,6 @@ def _recording_tasks(study: Study, plan: RecordingPlan, out: Path) -> tuple[list
     common = {"version": __version__, "recording": recording_digest(rec),
               "settings": digest(keyed_settings(config))}
     tasks, reg_keys = [], []
-    spec = {"name": plan.name, "route": plan.route, "out": str(out), "tracker": study.tracker,
-            "occlusion": plan.occlusion, "section": [f0, f1]}
     common["references"] = digest(sorted(reference_digest(r) for r in refs))
     for i in range(0, len(numbers), per_task):
         group = numbers[i:i + per_task]
@@ -150,12 +152,32 @@ def _recording_tasks(study: Study, plan: RecordingPlan, out: Path) -> tuple[list
     mapping = Task(f"map/{plan.name}", "map", digest(map_parts), map_parts,
                    {**spec, "references": list(plan.references), "aois": plan.aois},
                    [t.id for t in tasks], plan.name)
-    an_parts = {"mapping": mapping.key, "analysis": digest(plan.fixations, study.exports, study.report)}
-    analysis = Task(f"analyze/{plan.name}", "analyze", digest(an_parts), an_parts,
-                    {**spec, "fixations": plan.fixations, "exports": list(study.exports),
-                     "report": study.report}, [mapping.id], plan.name)
-    minutes = float(rec.frame_times[f1 - 1] - rec.frame_times[f0]) / 60 if f1 > f0 else 0.0
-    return tasks + [mapping, analysis], minutes
+    return tasks + [mapping, _analysis(study, plan, mapping, spec)], _minutes(rec, f0, f1)
+
+
+def _keyframe_tasks(study: Study, plan: RecordingPlan, rec: Recording, config: MapConfig,
+                    spec: dict[str, Any]) -> tuple[list[Task], float]:
+    """A recording mapped onto a keyframe: one ``map`` task registers and maps (the
+    keyframe's planes, or the chain of frames, are one job), then ``analyze``."""
+    f0, f1 = spec["section"]
+    parts = {"version": __version__, "recording": recording_digest(rec), "method": plan.method,
+             "keyframe": str(plan.keyframe), "aois": fingerprint_file(Path(plan.aois)) if plan.aois else "",
+             "section": f"{f0}-{f1}", "settings": digest(config.to_dict())}
+    mapping = Task(f"map/{plan.name}", "map", digest(parts), parts,
+                   {**spec, "references": [], "aois": plan.aois, "keyframe": plan.keyframe,
+                    "method": plan.method}, [], plan.name, frames=f1 - f0)
+    return [mapping, _analysis(study, plan, mapping, spec)], _minutes(rec, f0, f1)
+
+
+def _analysis(study: Study, plan: RecordingPlan, mapping: Task, spec: dict[str, Any]) -> Task:
+    parts = {"mapping": mapping.key, "analysis": digest(plan.fixations, study.exports, study.report)}
+    return Task(f"analyze/{plan.name}", "analyze", digest(parts), parts,
+                {**spec, "fixations": plan.fixations, "exports": list(study.exports),
+                 "report": study.report}, [mapping.id], plan.name)
+
+
+def _minutes(rec: Recording, f0: int, f1: int) -> float:
+    return float(rec.frame_times[f1 - 1] - rec.frame_times[f0]) / 60 if f1 > f0 else 0.0
 
 
 def plan_study(study: Study, out: Path) -> Planned:

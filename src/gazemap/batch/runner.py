@@ -203,8 +203,8 @@ def _follow(client: Any, tasks: list[Task], run: StudyRun, done: Callable[[Task]
             done(task)
             continue
         run.ran.append(task.id)
-        if task.kind == "register":
-            run.frames += task.frames if stats.get("computed") else 0
+        if task.kind != "register" or stats.get("computed"):  # not all from the cache
+            run.frames += task.frames
         done(task)
 
 

@@ -12,6 +12,8 @@ Every key, with its default:
 ``references``     reference images, paths or globs
 ``aois``           an AOIs file (reference pixels); "" = each reference whole
 ``format``         a reader's name ("" = detected per recording)
+``method``         ``anchor`` (each frame registered to the references) or ``chain``
+                   (the thesis's: frame to frame onto a keyframe; needs ``keyframe``)
 ``occlusion``      ``auto`` or ``off`` (as ``gazemap map --occlusion``)
 ``fixations``      ``ivt`` or ``idt``
 ``exports``        table formats written per recording: ``csv``, ``parquet``, ``eyetrace``
@@ -22,8 +24,10 @@ Every key, with its default:
 
 ``[recording.NAME]`` tables override any of ``references``, ``aois``, ``format``,
 ``occlusion`` and ``fixations`` for the recording named NAME (its folder's name), and
-add ``start`` and ``end`` (seconds from its first frame: the section to map) and
-``skip = true``.  A table whose recording the globs do not list defines one: by
+add ``start`` and ``end`` (seconds from its first frame: the section to map),
+``keyframe`` (a frame number: map onto that undistorted frame instead of reference
+images, its AOIs in raw pixels of the frame, as ``gazemap map --keyframe``), ``method``
+and ``skip = true``.  A table whose recording the globs do not list defines one: by
 ``path``, or by the gaze table route of ``gazemap map --gaze``: ``gaze``, ``video`` and
 optionally ``camera``, ``columns`` (``"time=t,x=gx,y=gy"``), ``time_unit``, ``coords``,
 ``origin``, ``offset``.
@@ -46,14 +50,14 @@ from ..tracking.config import TrackerConfig
 __all__ = ["Study", "RecordingPlan", "read_study", "EXPORTS"]
 
 EXPORTS = ("csv", "parquet", "eyetrace")
-_TOP = {"recordings": list, "references": list, "aois": str, "format": str, "occlusion": str,
+_TOP = {"recordings": list, "references": list, "aois": str, "format": str, "method": str, "occlusion": str,
         "fixations": str, "exports": list, "report": bool, "task_frames": int, "tracker": dict,
         "recording": dict}
-_OVERRIDES = {"references": list, "aois": str, "format": str, "occlusion": str, "fixations": str,
-              "start": float, "end": float, "skip": bool, "path": str}
+_OVERRIDES = {"references": list, "aois": str, "format": str, "method": str, "occlusion": str,
+              "fixations": str, "start": float, "end": float, "keyframe": int, "skip": bool, "path": str}
 _GENERIC = {"gaze": str, "video": str, "camera": str, "columns": str, "time_unit": str,
             "coords": str, "origin": str, "offset": float}
-_CHOICES = {"occlusion": ("auto", "off"), "fixations": ("ivt", "idt")}
+_CHOICES = {"occlusion": ("auto", "off"), "fixations": ("ivt", "idt"), "method": ("anchor", "chain")}
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,9 @@ class RecordingPlan:
     fixations: str = "ivt"
     start: float | None = None
     end: float | None = None
+    keyframe: int | None = None
+    """Map onto this undistorted frame (its AOIs in raw frame pixels) instead of references."""
+    method: str = "anchor"
 
 
 @dataclass(frozen=True)
@@ -245,10 +252,17 @@ def _plan(r: _Reader, name: str, route: dict[str, Any], top: dict[str, Any],
           own: dict[str, Any]) -> RecordingPlan | None:
     if own.get("skip", False):
         return None
+    method, keyframe = own.get("method", top.get("method", "anchor")), own.get("keyframe")
+    if method == "chain" and keyframe is None:
+        raise r.fail(f"recording.{name}" if "method" in own else "", "method",
+                     f"the chain method maps onto a keyframe: give recording.{name}.keyframe")
+    if keyframe is not None and keyframe < 0:
+        raise r.fail(f"recording.{name}", "keyframe", "must be a frame number, 0 or more")
     table = f"recording.{name}" if "references" in own else ""
-    refs = r.files(table, "references", own.get("references", top.get("references", [])), folders=False)
-    if not refs:
-        raise r.fail(table, "references", "no reference image given")
+    refs = [] if keyframe is not None else r.files(
+        table, "references", own.get("references", top.get("references", [])), folders=False)
+    if not refs and keyframe is None:
+        raise r.fail(table, "references", f"no reference image given (nor a keyframe for {name})")
     aois = own.get("aois", top.get("aois", ""))
     if aois:
         aois = str(r.files(f"recording.{name}" if "aois" in own else "", "aois", [aois], folders=False)[0])
@@ -260,4 +274,4 @@ def _plan(r: _Reader, name: str, route: dict[str, Any], top: dict[str, Any],
         raise r.fail(f"recording.{name}", "end", f"must be after start ({start})")
     return RecordingPlan(name, route, tuple(str(p) for p in refs), aois,
                          own.get("occlusion", top.get("occlusion", "auto")),
-                         own.get("fixations", top.get("fixations", "ivt")), start, end)
+                         own.get("fixations", top.get("fixations", "ivt")), start, end, keyframe, method)

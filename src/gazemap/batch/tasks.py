@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .._io import atomic_file
-from ..mapping.aoi import AOI, load_aois
+from ..mapping.aoi import load_aois, reference_aois
 from ..references import load_reference
 from .outputs import study_outputs
 from .plan import BOOKS, Task, manifest_path, map_config, open_route
@@ -96,18 +96,30 @@ def _map(spec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
     from ..mapping import map_recording, write_result
 
     rec = open_route(spec["route"])
-    refs = [load_reference(p) for p in spec["references"]]
-    aois = None
-    if spec.get("aois"):
-        entries = load_aois(spec["aois"], [r.name for r in refs])
-        aois = [AOI(a["name"], a["reference"], a["corners"], a.get("dynamic", False)) for a in entries]
     f0, f1 = spec["section"]
-    result = map_recording(rec, refs, aois, config=_config(spec), frames=(f0, f1),
-                           cache_dir=cache_dir(spec["out"]))
+    if spec.get("keyframe") is not None:
+        result = _map_keyframe(rec, spec)
+    else:
+        refs = [load_reference(p) for p in spec["references"]]
+        aois = reference_aois(spec["aois"], [r.name for r in refs]) if spec.get("aois") else None
+        result = map_recording(rec, refs, aois, config=_config(spec), frames=(f0, f1),
+                               cache_dir=cache_dir(spec["out"]))
     stats = {k: result.run.pop(k) for k in VOLATILE if k in result.run}
     folder = Path(spec["out"]) / spec["name"]
     write_result(result, folder, protect=_inputs(rec, spec))
     return _listed(folder, spec["out"], "map"), stats
+
+
+def _map_keyframe(rec, spec: dict[str, Any]):
+    """Map onto the keyframe ``spec["keyframe"]``, by the anchor or the chain method."""
+    from ..mapping import map_keyframe
+    from ..mapping.chain import map_chain
+
+    frame = spec["keyframe"]
+    raw = load_aois(spec["aois"], [f"keyframe_{frame}"]) if spec.get("aois") else None
+    mapper = map_chain if spec["method"] == "chain" else map_keyframe
+    return mapper(rec, frame, raw, config=_config(spec), frames=tuple(spec["section"]),
+                  cache_dir=cache_dir(spec["out"]))
 
 
 def _listed(folder: Path, out: str | Path, command: str | None = None) -> list[str]:

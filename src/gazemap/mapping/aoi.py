@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..errors import FormatError, MissingFileError
+from ..errors import ConfigError, FormatError, MissingFileError
 
 __all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref", "AOI_SPACES", "assign", "hit_table",
            "HIT_COLUMNS"]
@@ -206,3 +206,14 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
             entry["plane"] = item["plane"]
         out.append(entry)
     return out
+
+
+def reference_aois(path: str | Path, references: list[str]) -> list[AOI]:
+    """The AOIs of the file ``path`` on the reference images named ``references``;
+    refused where they are given in raw scene-frame pixels (a keyframe's ROIs)."""
+    entries = load_aois(path, references)
+    if any(a.get("space") == "raw" for a in entries):
+        raise ConfigError("holds AOIs in raw scene-frame pixels (a keyframe's): use them with "
+                          "--keyframe (in a study, a recording's keyframe), or give corners on the "
+                          "reference images", path)
+    return [AOI(a["name"], a["reference"], a["corners"], a.get("dynamic", False)) for a in entries]
