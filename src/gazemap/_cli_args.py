@@ -143,6 +143,14 @@ def parser() -> argparse.ArgumentParser:
     ba.add_argument("--force", action="store_true", help="write into a folder that holds other "
                     "files (they are kept; none is deleted)")
 
+    ui = sub.add_parser("ui", help="the workbench: a local web app for the whole workflow",
+                        description="Start the workbench on 127.0.0.1 and open it in the browser. "
+                        "It reads and writes only inside the folders given (the first holds the "
+                        "project file); the address it prints carries the token every request needs.")
+    ui.add_argument("folders", type=Path, nargs="*", help="folders it may use (default: this folder)")
+    ui.add_argument("--port", type=_count, default=0, help="port (default: a free one)")
+    ui.add_argument("--no-browser", action="store_true", help="print the address only")
+
     syn = sub.add_parser("synth", help="render a synthetic recording with exact truth")
     syn.add_argument("out", type=Path, nargs="?")
     syn.add_argument("--scene", default="calm", help="scene name (see --list); default calm")

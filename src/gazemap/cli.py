@@ -349,10 +349,22 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if run.failures else 0
 
 
+def _cmd_ui(args: argparse.Namespace) -> int:
+    from .ui.server import serve
+
+    folders = args.folders or [Path.cwd()]
+    for folder in folders:
+        if not folder.is_dir():
+            raise GazemapError("not a folder", folder)
+    serve(folders, args.port, open_browser=not args.no_browser)
+    return 0
+
+
 COMMANDS = {
     "info": _cmd_info, "map": _cmd_map, "precompute": _cmd_precompute, "synth": _cmd_synth,
     "calibrate": _cmd_calibrate, "analyze": _cmd_analyze, "export": _cmd_export, "video": _cmd_video,
     "heatmap": _cmd_heatmap, "evaluate": _cmd_evaluate, "report": _cmd_report, "batch": _cmd_batch,
+    "ui": _cmd_ui,
 }
 
 

@@ -16,6 +16,8 @@ one back.
     aois.json                     the AOIs used, in reference pixels (``"space": "reference"``;
                                   keyframe mode: undistorted keyframe pixels)
     run.json                      parameters, versions, timings, counts per status, camera
+    corrections.json              fixations corrected by hand, applied as the folder is read
+                                  (:mod:`~gazemap.mapping.corrections`); not written by map
 
 Every table has ``timestamp`` (the recording's own clock) followed by ``t`` (seconds from
 its first scene frame); ``run.json``'s ``time`` says so (:data:`~gazemap.mapping.clock.CLOCK_NOTE`).
@@ -42,6 +44,7 @@ from ..ownership import owned_dir
 from ..references import Reference
 from .aoi import AOI, HIT_COLUMNS
 from .clock import with_t
+from .corrections import apply_corrections, read_corrections
 from .engine import MappingResult
 
 __all__ = ["write_result", "read_result", "planned_files"]
@@ -154,4 +157,8 @@ def read_result(out: str | Path) -> MappingResult:
             hits[col] = text(hits[col])
         hits["sample"] = hits["sample"].astype(np.int64)
         hits = hits[HIT_COLUMNS]
+    corrections = read_corrections(out)
+    if corrections:  # made by hand (the workbench): the hits follow the corrected gaze
+        gaze, hits = apply_corrections(gaze, aois, corrections), None
+        run["corrections"] = len(corrections)
     return MappingResult(gaze, per_ref, homs, refs, aois, run, scene, planes, hits)

@@ -1,0 +1,231 @@
+"""What the workbench's endpoints do, over the library: a project, the folders it may
+touch, the recordings it has open, and the mapping jobs.  The web layer
+(:mod:`~gazemap.ui.server`) only turns requests into these calls and their answers
+into JSON, images and files.
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError, FormatError
+from ..recording import Recording, describe
+from .frames import FrameSource
+from .jobs import Job, Jobs, output_summary, progress_of
+from .project import Project, safe_name
+from .sandbox import Sandbox
+
+__all__ = ["Workbench", "MAX_UPLOAD"]
+
+MAX_UPLOAD = 40 * 2**20
+"""Largest reference image accepted by upload (bytes)."""
+
+
+class Workbench:
+    def __init__(self, folders: list[Path]):
+        self.sandbox = Sandbox(folders)
+        self.project = Project(self.sandbox.roots[0])
+        self.jobs = Jobs()
+        self._open: dict[str, tuple[Recording, FrameSource]] = {}
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ recordings
+    def recording(self, rid: str) -> Recording:
+        return self._source(rid)[0]
+
+    def frames(self, rid: str) -> FrameSource:
+        return self._source(rid)[1]
+
+    def _source(self, rid: str) -> tuple[Recording, FrameSource]:
+        with self._lock:
+            if rid not in self._open:
+                from ..readers import open_recording
+
+                entry = self.project.recording(rid)
+                rec = open_recording(self.sandbox.resolve(entry["path"]), entry.get("format"))
+                self._open[rid] = (rec, FrameSource(rec))
+            return self._open[rid]
+
+    def add_recording(self, path: str, fmt: str | None = None) -> dict[str, Any]:
+        from ..readers import open_recording
+
+        folder = self.sandbox.resolve(path)
+        open_recording(folder, fmt)  # refused here, with its reason, if unreadable
+        return self.project.add_recording(folder, fmt)
+
+    def info(self, rid: str) -> dict[str, Any]:
+        rec = self.recording(rid)
+        summary, problems = describe(rec)
+        t0 = float(rec.frame_times[0])
+        return {"summary": _plain(summary), "problems": [p.message for p in problems],
+                "frame_count": rec.frame_count, "frame_rate": rec.frame_rate,
+                "width": rec.camera.width, "height": rec.camera.height, "first_frame_time": t0,
+                "frame_times": [round(float(t) - t0, 6) for t in rec.frame_times]}
+
+    def gaze(self, rid: str, first: int, stop: int) -> list[dict[str, Any]]:
+        """The gaze samples nearest to frames ``first .. stop - 1``, raw scene pixels."""
+        from ..video import nearest
+
+        rec = self.recording(rid)
+        g = rec.gaze
+        near = nearest(rec.frame_times, g.timestamps, tolerance=rec.frame_interval)
+        idx = np.flatnonzero((near >= first) & (near < stop))
+        return [{"frame": int(near[i]), "x": float(g.xy[i, 0]), "y": float(g.xy[i, 1]),
+                 "confidence": float(g.confidence[i])} for i in idx if np.isfinite(g.xy[i]).all()]
+
+    # ------------------------------------------------------------------ references
+    def add_photo(self, rid: str, path: str | None = None, upload: bytes | None = None,
+                  filename: str = "") -> dict[str, Any]:
+        """A reference photo by a path inside the folders opened, or uploaded (kept in
+        the project folder's ``references``)."""
+        if upload is not None:
+            if len(upload) > MAX_UPLOAD:
+                raise ConfigError(f"the image is larger than {MAX_UPLOAD // 2**20} MiB")
+            image = cv2.imdecode(np.frombuffer(upload, np.uint8), cv2.IMREAD_COLOR)
+            if image is None or min(image.shape[:2]) < 16:
+                raise FormatError(f"{filename or 'the upload'} is not a readable image")
+            name = safe_name(Path(filename).stem) or "reference"
+            dest = self.project.folder / "references" / f"{name}.png"
+            from ..ownership import owned_file
+
+            with owned_file(dest, "ui", ".part.png") as tmp:
+                cv2.imwrite(str(tmp), image)
+            source = dest
+        else:
+            from ..references import load_reference
+
+            source = self.sandbox.resolve(path or "")
+            load_reference(source)  # refused here if not an image
+            name = safe_name(source.stem)
+        return self.project.add_reference(rid, {"name": name, "kind": "photo", "path": str(source)})
+
+    def add_keyframe(self, rid: str, frame: int) -> dict[str, Any]:
+        rec = self.recording(rid)
+        if not 0 <= frame < rec.frame_count:
+            raise ConfigError(f"frame {frame} is outside the video (0..{rec.frame_count - 1})")
+        return self.project.add_reference(rid, {"name": f"keyframe_{frame}", "kind": "keyframe",
+                                                "frame": int(frame)})
+
+    def reference_png(self, rid: str, name: str) -> bytes:
+        entry = self._reference_entry(rid, name)
+        if entry["kind"] == "keyframe":
+            image = self.frames(rid).image(entry["frame"], undistorted=True)
+        else:
+            read = cv2.imread(str(self.sandbox.resolve(entry["path"])), cv2.IMREAD_COLOR)
+            if read is None:
+                raise FormatError("reference image missing or unreadable", entry["path"])
+            image = read
+        return cv2.imencode(".png", image)[1].tobytes()
+
+    def _reference_entry(self, rid: str, name: str) -> dict[str, Any]:
+        for entry in self.project.recording(rid)["references"]:
+            if entry["name"] == name:
+                return entry
+        raise KeyError(name)
+
+    def set_aois(self, rid: str, reference: str, aois: list[dict[str, Any]]) -> None:
+        checked = []
+        for a in aois:
+            corners = np.asarray(a.get("corners", []), np.float64)
+            name = str(a.get("name", "")).strip()
+            if not name or corners.shape != (4, 2) or not np.isfinite(corners).all():
+                raise ConfigError("an AOI needs a name and four [x, y] corners")
+            checked.append({"name": name, "corners": corners.tolist()})
+        if len({a["name"] for a in checked}) != len(checked):
+            raise ConfigError("AOI names must differ")
+        self.project.set_aois(rid, reference, checked)
+
+    def copy_aois(self, rid: str, reference: str, to: list[str]) -> list[str]:
+        """Copy one reference's AOIs to the same-named reference of other recordings."""
+        aois = self.project.recording(rid)["aois"].get(reference, [])
+        copied = []
+        for other in to:
+            if any(r["name"] == reference for r in self.project.recording(other)["references"]):
+                self.project.set_aois(other, reference, aois)
+                copied.append(other)
+        return copied
+
+    # ------------------------------------------------------------------ mapping
+    def run(self, rid: str) -> Job:
+        entry = self.project.recording(rid)
+        if not entry["references"]:
+            raise ConfigError("add a reference photo or take a keyframe first")
+        self.recording(rid)  # opened now: a reading error is said at once
+        return self.jobs.start(rid, lambda job: self._map(rid, job))
+
+    def _map(self, rid: str, job: Job) -> str:
+        from ..analysis import analyze, write_analysis
+        from ..mapping import AOI, MapConfig, map_keyframe, map_recording, write_result
+        from ..mapping.aoi import whole_image_aoi
+        from ..mapping.cache import default_cache_dir
+        from ..references import load_reference
+        from ..viz import write_heatmaps, write_report
+
+        entry, rec = self.project.recording(rid), self.recording(rid)
+        config = MapConfig(occlusion_check=entry.get("occlusion", "auto"))
+        kw = {"config": config, "cache_dir": default_cache_dir(), "progress": progress_of(job),
+              "cancel": job.cancel.is_set}
+        refs = entry["references"]
+        if refs[0]["kind"] == "keyframe":
+            name = refs[0]["name"]
+            rois = [{**a, "space": "reference"} for a in entry["aois"].get(name, [])] or None
+            result = map_keyframe(rec, refs[0]["frame"], rois, **kw)
+        else:
+            loaded = [load_reference(self.sandbox.resolve(r["path"]), r["name"]) for r in refs]
+            aois = [AOI(a["name"], r.name, np.asarray(a["corners"], np.float64))
+                    for r in loaded for a in entry["aois"].get(r.name, [])]
+            aois += [whole_image_aoi(r.name, *r.size) for r in loaded if not entry["aois"].get(r.name)]
+            result = map_recording(rec, loaded, aois, **kw)
+        out = self.project.output(rid)
+        write_result(result, out, protect=[rec.video_path])
+        from ..mapping import read_result
+
+        mapped = read_result(out)  # with the corrections made by hand
+        analysis = analyze(mapped)
+        write_analysis(analysis, out, mapped.run.get("first_frame_time"))
+        write_heatmaps(mapped, analysis, out)
+        write_report(mapped, analysis, out / "report.html")
+        return output_summary(out, result.run)
+
+    # ------------------------------------------------------------------ exports
+    def export_zip(self, rid: str, fmt: str) -> bytes:
+        """Every table of the mapping (and its analysis) in ``fmt``, as a zip file."""
+        import tempfile
+
+        from ..export import TABLE_FORMATS, eyetrace_tables, result_tables
+        from ..export.eyetrace import write_journal
+        from .results import analysis_of
+
+        result, analysis = analysis_of(self.project.output(rid))
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf, tempfile.TemporaryDirectory() as tmp:
+            if fmt == "eyetrace":
+                for name, df in eyetrace_tables(result).items():
+                    write_journal(df, Path(tmp) / "t.tsv")
+                    zf.write(Path(tmp) / "t.tsv", safe_name(name))
+            elif fmt in TABLE_FORMATS:
+                extra = {"fixations": analysis.fixations, "aoi_metrics": analysis.aoi_metrics}
+                for name, df in result_tables(result, extra).items():
+                    data = df.to_csv(index=False).encode() if fmt == "csv" else _parquet(df)
+                    zf.writestr(f"{name}.{fmt}", data)
+            else:
+                raise ConfigError(f"unknown export format {fmt!r} (csv, parquet, eyetrace)")
+        return buf.getvalue()
+
+
+def _parquet(df: Any) -> bytes:
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    return buf.getvalue()
+
+
+def _plain(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with NaN as None (JSON has no NaN)."""
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in values.items()}

@@ -1,0 +1,108 @@
+"""The workbench page in headless Chromium: the whole workflow, as a user clicks it."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import urllib.error
+import urllib.request
+
+import pytest
+
+from .conftest import start
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing on CI (make test installs it)")
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    return path
+
+
+def _metric(page, aoi: str, column: int) -> float:
+    return float(page.locator(f"#metrics tbody tr[data-aoi='{aoi}'] td").nth(column).inner_text())
+
+
+def test_the_whole_workflow_in_the_page(project):
+    from playwright.sync_api import expect, sync_playwright
+
+    browser_path = _chromium()
+    base, server, thread = start([project], "page-token")
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=browser_path,
+                                         args=["--no-sandbox", "--disable-background-networking"])
+            page = browser.new_page(viewport={"width": 1500, "height": 1100})
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"{base}/?token=page-token")
+            page.wait_for_selector("body[data-ready='1']")
+            # open a recording
+            page.fill("#add-path", str(project / "rec"))
+            page.click("#add-button")
+            expect(page.locator("#recordings li")).to_have_text(["rec"])
+            expect(page.locator("#frame-img")).to_have_attribute("data-frame", "0")
+            # scrub: slider, arrow keys, shift for a second
+            page.locator("#slider").fill("30")
+            expect(page.locator("#frame-img")).to_have_attribute("data-frame", "30")
+            page.locator("body").click(position={"x": 5, "y": 5})
+            page.keyboard.press("ArrowRight")
+            expect(page.locator("#frame-img")).to_have_attribute("data-frame", "31")
+            page.keyboard.press("Shift+ArrowLeft")
+            expect(page.locator("#frame-img")).to_have_attribute("data-frame", "1")
+            page.locator("#slider").fill("40")
+            expect(page.locator("#frame-img")).to_have_attribute("data-frame", "40")
+            # the frame on screen as the keyframe
+            page.click("#take-keyframe")
+            expect(page.locator("#refs")).to_have_value("keyframe_40")
+            page.wait_for_function("document.getElementById('ref-canvas') && "
+                                   "document.querySelector('#refs').value === 'keyframe_40'")
+            page.wait_for_timeout(300)
+            # an AOI by four clicks: the painting the viewer looks at, in the keyframe
+            page.click("#new-aoi")
+            page.fill("#aoi-name", "painting")
+            canvas = page.locator("#ref-canvas")
+            for x, y in ((200, 150), (330, 150), (330, 260), (200, 260)):
+                canvas.click(position={"x": x, "y": y})
+            expect(page.locator("#aoi-list li")).to_have_count(1)
+            # run: progress to the end
+            page.click("#run")
+            expect(page.locator("#progress-text")).to_have_attribute("data-state", "done", timeout=120_000)
+            assert page.eval_on_selector("#progress", "p => p.value === p.max && p.max > 1")
+            expect(page.locator("#metrics tbody tr[data-aoi='painting']")).to_have_count(1)
+            dwell = _metric(page, "painting", 2)
+            page.wait_for_function("document.getElementById('heatmap').naturalWidth > 0")
+            # correct one fixation: off the reference
+            page.click("#fix-next")
+            expect(page.locator("#fix-text")).to_contain_text("fixation 1/")
+            page.click("#fix-off")
+            expect(page.locator("#fix-text")).to_have_attribute("data-corrected", "1")
+            page.wait_for_function(f"parseFloat(document.querySelector(\"#metrics tbody tr[data-aoi='painting'] "
+                                   f"td:nth-child(3)\").textContent) < {dwell}")
+            assert _metric(page, "painting", 2) < dwell
+            page.screenshot(path=str(project / "workbench.png"))
+            # reload: everything as it was left
+            page.reload()
+            page.wait_for_selector("body[data-ready='1']")
+            expect(page.locator("#recordings li.current")).to_have_text("rec")
+            expect(page.locator("#refs")).to_have_value("keyframe_40")
+            expect(page.locator("#aoi-list li")).to_have_count(1)
+            expect(page.locator("#metrics tbody tr[data-aoi='painting']")).to_have_count(1)
+            assert _metric(page, "painting", 2) < dwell
+            assert not errors, errors
+            browser.close()
+        saved = json.loads((project / "gazemap_project.json").read_text())
+        assert saved["recordings"][0]["aois"]["keyframe_40"][0]["name"] == "painting"
+        corrections = json.loads((project / "outputs" / "rec" / "corrections.json").read_text())
+        assert len(corrections["corrections"]) == 1
+        for url in (f"{base}/api/project", f"{base}/api/browse?path=../..&token=page-token"):
+            with pytest.raises(urllib.error.HTTPError) as info:
+                urllib.request.urlopen(url, timeout=10)
+            assert info.value.code == 403
+            info.value.close()
+    finally:
+        server.should_exit = True
+        thread.join(30)
