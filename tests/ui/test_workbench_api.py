@@ -147,11 +147,13 @@ def test_corrections_change_the_metrics_and_survive_a_rerun(workbench):
     assert (span["status"].isin(["off_reference", "low_confidence"])).all()
     _mapped(client, rid)  # mapping again keeps the correction
     assert client.get(f"/api/recordings/{rid}/result")[1]["corrections"] == 1
-    assert client.get(f"/api/recordings/{rid}/fixations")[1][fix["fixation"] - 1]["correction"]["off_reference"]
-    status, body = client.put(f"/api/recordings/{rid}/corrections",
-                              {"onset": fix["onset"], "offset": fix["offset"], "reference": "nope", "x": 1, "y": 1})
+    again = client.get(f"/api/recordings/{rid}/fixations")[1][fix["fixation"] - 1]
+    assert again["correction"]["off_reference"]
+    span = {"onset": fix["onset"], "offset": fix["offset"]}
+    wrong = {**span, "reference": "nope", "x": 1, "y": 1}
+    status, body = client.put(f"/api/recordings/{rid}/corrections", wrong)
     assert status == 400 and "no reference named 'nope'" in body["error"]
-    client.put(f"/api/recordings/{rid}/corrections", {"onset": fix["onset"], "offset": fix["offset"], "revert": True})
+    client.put(f"/api/recordings/{rid}/corrections", {**span, "revert": True})
     restored = client.get(f"/api/recordings/{rid}/result")[1]["aoi_metrics"][0]
     assert restored["fixation_count"] == before["fixation_count"]
 

@@ -80,8 +80,8 @@ def test_the_whole_workflow_in_the_page(project):
             expect(page.locator("#fix-text")).to_contain_text("fixation 1/")
             page.click("#fix-off")
             expect(page.locator("#fix-text")).to_have_attribute("data-corrected", "1")
-            page.wait_for_function(f"parseFloat(document.querySelector(\"#metrics tbody tr[data-aoi='painting'] "
-                                   f"td:nth-child(3)\").textContent) < {dwell}")
+            cell = "#metrics tbody tr[data-aoi='painting'] td:nth-child(3)"
+            page.wait_for_function(f"parseFloat(document.querySelector(\"{cell}\").textContent) < {dwell}")
             assert _metric(page, "painting", 2) < dwell
             page.screenshot(path=str(project / "workbench.png"))
             # reload: everything as it was left

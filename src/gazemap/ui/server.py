@@ -162,7 +162,8 @@ def _recording_routes(app: FastAPI, bench: Workbench) -> None:
         bench.project.remove_reference(rid, name)
         return {"ok": True}
 
-    @app.get("/api/recordings/{rid}/references/{name}.png", summary="A reference image (keyframe undistorted)")
+    @app.get("/api/recordings/{rid}/references/{name}.png",
+             summary="A reference image (a keyframe undistorted)")
     def reference(rid: str, name: str) -> Response:
         return Response(bench.reference_png(rid, name), media_type="image/png")
 
