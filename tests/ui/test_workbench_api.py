@@ -185,3 +185,34 @@ def test_symlinked_recording_outside_is_refused(workbench, small, tmp_path):
     (project / "other").symlink_to(small)
     status, body = client.post("/api/recordings", {"path": "other"})
     assert status == 403
+
+
+def test_a_job_can_be_cancelled_and_writes_nothing(workbench):
+    client, project = workbench
+    rid = client.post("/api/recordings", {"path": "rec"})[1]["id"]
+    client.post(f"/api/recordings/{rid}/references", {"path": "rec/references/coffee.png"})
+    job = client.post(f"/api/recordings/{rid}/run")[1]
+    assert client.post(f"/api/recordings/{rid}/run")[0] == 400  # one job a recording at a time
+    assert client.post(f"/api/jobs/{job['id']}/cancel")[0] == 200
+    for _ in range(600):
+        view = client.get(f"/api/jobs/{job['id']}")[1]
+        if view["state"] != "running":
+            break
+        time.sleep(0.05)
+    assert view["state"] == "cancelled" and not (project / "outputs").exists()
+    status, body = client.get(f"/api/recordings/{rid}/result")
+    assert status == 404 and "not been mapped" in body["error"]
+
+
+def test_accepted_fixations_change_nothing(workbench):
+    client, project = workbench
+    rid = client.post("/api/recordings", {"path": "rec"})[1]["id"]
+    client.post(f"/api/recordings/{rid}/references", {"path": "rec/references/immunohistochemistry.png"})
+    _mapped(client, rid)
+    before = client.get(f"/api/recordings/{rid}/result")[1]["aoi_metrics"]
+    fix = client.get(f"/api/recordings/{rid}/fixations")[1][0]
+    span = {"onset": fix["onset"], "offset": fix["offset"]}
+    client.put(f"/api/recordings/{rid}/corrections", {**span, "accepted": True})
+    assert client.get(f"/api/recordings/{rid}/fixations")[1][0]["correction"]["accepted"]
+    assert client.get(f"/api/recordings/{rid}/result")[1]["aoi_metrics"] == before
+    assert client.get(f"/api/recordings/{rid}/scanpath/immunohistochemistry.png")[0] == 200

@@ -3,7 +3,8 @@ reference, kept in the mapping folder's ``corrections.json``::
 
     {"corrections": [
       {"onset": 12.345, "offset": 12.61, "reference": "poster", "x": 410.5, "y": 220.0},
-      {"onset": 20.100, "offset": 20.40, "off_reference": true}]}
+      {"onset": 20.100, "offset": 20.40, "off_reference": true},
+      {"onset": 31.020, "offset": 31.30, "accepted": true}]}
 
 ``onset`` and ``offset`` are the fixation's first and last sample times on the
 recording's clock (``fixations.csv``); ``x``, ``y`` are reference pixels.  A correction
@@ -46,12 +47,12 @@ def read_corrections(folder: Path) -> list[dict[str, Any]]:
         raise FormatError('expected {"corrections": [...]}', path)
     for k, c in enumerate(items):
         ok = isinstance(c, dict) and all(isinstance(c.get(f), int | float) for f in ("onset", "offset"))
-        if ok and not c.get("off_reference"):
+        if ok and not (c.get("off_reference") or c.get("accepted")):
             ok = isinstance(c.get("reference"), str) and all(isinstance(c.get(f), int | float)
                                                              for f in ("x", "y"))
         if not ok:
             raise FormatError(f"correction {k + 1} needs onset, offset and reference, x, y "
-                              "(or off_reference: true)", path)
+                              "(or off_reference: true, or accepted: true)", path)
     return items
 
 
@@ -73,6 +74,8 @@ def apply_corrections(gaze: pd.DataFrame, aois: list[AOI], items: list[dict[str,
     usable = ~out["status"].isin(["low_confidence", "outside_video"]).to_numpy()
     touched = np.zeros(len(out), bool)
     for c in items:
+        if c.get("accepted"):
+            continue
         span = usable & (t >= float(c["onset"])) & (t <= float(c["offset"]))
         touched |= span
         if c.get("off_reference"):

@@ -22,7 +22,7 @@ from ..mapping import MappingResult, read_result
 from ..mapping.corrections import read_corrections, write_corrections
 from ..tracking.homography import apply, image_corners, inverse
 
-__all__ = ["analysis_of", "summary", "overlay", "fixations", "correct", "heatmap_png"]
+__all__ = ["analysis_of", "summary", "overlay", "fixations", "correct", "picture_png"]
 
 _KEPT: dict[Path, tuple[float, MappingResult, Analysis]] = {}
 _LOCK = threading.Lock()
@@ -129,7 +129,8 @@ def fixations(folder: Path) -> list[dict[str, Any]]:
 
 def correct(folder: Path, change: dict[str, Any]) -> list[dict[str, Any]]:
     """Add or replace the correction of one fixation (``onset``, ``offset`` and either
-    ``reference``, ``x``, ``y`` or ``off_reference``), or revert it (``revert``)."""
+    ``reference``, ``x``, ``y``, or ``off_reference``, or ``accepted``: the mapping is
+    right), or revert it (``revert``)."""
     from ..errors import ConfigError
 
     result, _ = analysis_of(folder)
@@ -140,8 +141,9 @@ def correct(folder: Path, change: dict[str, Any]) -> list[dict[str, Any]]:
     kept = [c for c in read_corrections(folder)
             if (round(c["onset"], 6), round(c["offset"], 6)) != (round(onset, 6), round(offset, 6))]
     if not change.get("revert"):
-        if change.get("off_reference"):
-            kept.append({"onset": onset, "offset": offset, "off_reference": True})
+        if change.get("off_reference") or change.get("accepted"):
+            which = "off_reference" if change.get("off_reference") else "accepted"
+            kept.append({"onset": onset, "offset": offset, which: True})
         else:
             ref = next((r for r in result.references if r.name == change.get("reference")), None)
             if ref is None:
@@ -154,13 +156,16 @@ def correct(folder: Path, change: dict[str, Any]) -> list[dict[str, Any]]:
     return kept
 
 
-def heatmap_png(folder: Path, reference: str) -> bytes:
-    from ..viz.heatmap import HeatmapConfig, render_heatmap, sample_density
+def picture_png(folder: Path, reference: str, kind: str) -> bytes:
+    """The reference's heatmap of the samples (``heatmap``) or its scanpath (``scanpath``)."""
+    from ..viz.heatmap import HeatmapConfig, render_heatmap, render_scanpath, sample_density
 
-    result, _ = analysis_of(folder)
+    result, analysis = analysis_of(folder)
     ref = next((r for r in result.references if r.name == reference), None)
-    if ref is None:
-        raise KeyError(reference)
+    if ref is None or kind not in ("heatmap", "scanpath"):
+        raise KeyError(reference if ref is None else kind)
+    if kind == "scanpath":
+        return cv2.imencode(".png", render_scanpath(ref.image, analysis.fixations, ref.name))[1].tobytes()
     config = HeatmapConfig()
     dens = sample_density(result.gaze, ref.name, ref.size, config.sigma(ref.size[0]))
     return cv2.imencode(".png", render_heatmap(ref.image, dens, config))[1].tobytes()

@@ -208,13 +208,15 @@ def _result_routes(app: FastAPI, bench: Workbench) -> None:
         return results.fixations(_mapped(out(rid)))
 
     @app.put("/api/recordings/{rid}/corrections",
-             summary="Correct a fixation: {onset, offset, reference, x, y} | off_reference | revert")
+             summary="Correct a fixation: {onset, offset} and reference, x, y | off_reference | "
+             "accepted | revert")
     def correct(rid: str, body: dict = Body(...)) -> dict:
         return {"corrections": results.correct(_mapped(out(rid)), body)}
 
-    @app.get("/api/recordings/{rid}/heatmap/{reference}.png", summary="Heatmap of the samples")
-    def heatmap(rid: str, reference: str) -> Response:
-        return Response(results.heatmap_png(_mapped(out(rid)), reference), media_type="image/png")
+    @app.get("/api/recordings/{rid}/{kind}/{reference}.png",
+             summary="A reference's heatmap of the samples (kind heatmap) or scanpath (kind scanpath)")
+    def picture(rid: str, kind: str, reference: str) -> Response:
+        return Response(results.picture_png(_mapped(out(rid)), reference, kind), media_type="image/png")
 
     @app.get("/api/recordings/{rid}/report", summary="The HTML report", response_class=HTMLResponse)
     def report(rid: str) -> Response:

@@ -274,7 +274,8 @@ function showFixation() {
   if (!state.fixations.length) { text.textContent = "no fixations (map the recording first)"; refPanel.setFixation(null); return; }
   if (!f) { text.textContent = `${state.fixations.length} fixations: step through them`; refPanel.setFixation(null); return; }
   const c = f.correction;
-  const where = c ? (c.off_reference ? "corrected: off the reference" : `corrected: on ${c.reference}`)
+  const where = c ? (c.off_reference ? "corrected: off the reference" : c.accepted ? "accepted"
+    : `corrected: on ${c.reference}`)
     : f.reference ? `on ${f.reference}${f.aoi ? ` (${f.aoi})` : ""}` : "on no reference";
   const t0 = state.info.first_frame_time;
   text.textContent = `fixation ${state.fix + 1}/${state.fixations.length}: ` +
@@ -315,7 +316,7 @@ export async function correct(change) {
     await loadResult();
     state.fix = k;
     showFixation();
-    say(change.revert ? "correction reverted" : "fixation corrected", true);
+    say(change.revert ? "correction reverted" : change.accepted ? "fixation accepted" : "fixation corrected", true);
   } catch (e) { say(e.message); }
 }
 
@@ -328,6 +329,7 @@ function keys(e) {
   else if (e.key === "n") stepFixation(1);
   else if (e.key === "p") stepFixation(-1);
   else if (e.key === "u") stepFixation(1, true);
+  else if (e.key === "a") correct({ accepted: true });
   else return;
   e.preventDefault();
 }
@@ -383,6 +385,7 @@ function wire() {
   $("fix-next").onclick = () => stepFixation(1);
   $("fix-next-uncorrected").onclick = () => stepFixation(1, true);
   $("fix-off").onclick = () => correct({ off_reference: true });
+  $("fix-accept").onclick = () => correct({ accepted: true });
   $("fix-revert").onclick = () => correct({ revert: true });
   document.addEventListener("keydown", keys);
   window.addEventListener("resize", drawTimeline);

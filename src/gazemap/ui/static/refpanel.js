@@ -38,10 +38,12 @@ export class RefPanel {
   setFixation(f) { this.fixation = f; this.draw(); }
 
   showHeatmap() {
-    const h = $("heatmap");
-    if (this.result && this.name && this.result.references.includes(this.name)) {
-      h.src = `/api/recordings/${this.rid}/heatmap/${encodeURIComponent(this.name)}.png?v=${Date.now()}`;
-    } else h.removeAttribute("src");
+    for (const kind of ["heatmap", "scanpath"]) {
+      const img = $(kind);
+      if (this.result && this.name && this.result.references.includes(this.name)) {
+        img.src = `/api/recordings/${this.rid}/${kind}/${encodeURIComponent(this.name)}.png?v=${Date.now()}`;
+      } else img.removeAttribute("src");
+    }
   }
 
   fit() {
@@ -81,11 +83,12 @@ export class RefPanel {
     const f = this.fixation;
     if (f) {
       const c2 = f.correction;
-      const at = c2 && !c2.off_reference ? (c2.reference === this.name ? [c2.x, c2.y] : null)
-        : !c2 && f.reference === this.name && f.ref_x !== null ? [f.ref_x, f.ref_y] : null;
+      const placed = Boolean(c2 && c2.reference);
+      const at = placed ? (c2.reference === this.name ? [c2.x, c2.y] : null)
+        : !(c2 && c2.off_reference) && f.reference === this.name && f.ref_x !== null ? [f.ref_x, f.ref_y] : null;
       if (at) {
         const [x, y] = this.toScreen(at);
-        ctx.strokeStyle = c2 ? "#d62728" : "#1f77b4"; ctx.lineWidth = 3;
+        ctx.strokeStyle = placed ? "#d62728" : "#1f77b4"; ctx.lineWidth = 3;
         ctx.beginPath(); ctx.moveTo(x - 10, y); ctx.lineTo(x + 10, y); ctx.moveTo(x, y - 10); ctx.lineTo(x, y + 10); ctx.stroke();
       }
     }
