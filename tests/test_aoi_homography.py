@@ -10,7 +10,7 @@ import pytest
 from gazemap.analysis import aoi_metrics
 from gazemap.errors import FormatError
 from gazemap.mapping.aoi import AOI, assign, hit_table, load_aois, whole_image_aoi
-from gazemap.mapping.engine import _located_positions, _near
+from gazemap.mapping.timeline import _near, located_positions
 from gazemap.references import Reference
 from gazemap.tracking.homography import apply, estimate, inverse, plausible
 
@@ -117,7 +117,7 @@ def test_gaze_is_blended_from_the_frames_around_it():
     w = np.array([0.3, 0.0, 0.6])
     hs_missing = hs.copy()
     hs_missing[4] = np.nan
-    out = _located_positions(hs_missing, 0, i0, i1, w, und, np.array([True, True, True]))
+    out = located_positions(hs_missing, 0, i0, i1, w, und, np.array([True, True, True]))
     np.testing.assert_allclose(out[0], [123.0, 50.0])
     np.testing.assert_allclose(out[1], [100.0, 50.0])
     assert np.isnan(out[2]).all()  # nearer frame 4 is not located
@@ -133,10 +133,10 @@ def test_gaze_at_the_edge_of_a_located_run_follows_its_outermost_frames():
     times = 0.1 * np.arange(6)
     und = np.array([[100.0, 50.0]] * 3)
     i0, i1, w = np.array([1, 3, 1]), np.array([2, 4, 2]), np.array([0.7, 0.2, 0.3])
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
     np.testing.assert_allclose(out[:2], [[117.0, 50.0], [132.0, 50.0]])
     assert np.isnan(out[2]).all()  # nearer the frame that is not located
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool))
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool))
     np.testing.assert_allclose(out[:2], [[120.0, 50.0], [130.0, 50.0]])
 
 
@@ -154,12 +154,12 @@ def test_gaze_follows_the_cubic_through_four_frames():
     i0, i1 = np.array([2, 2, 4]), np.array([3, 3, 5])
     w = np.array([0.3, 0.8, 0.5])
     t = (1 - w) * times[i0] + w * times[i1]
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
     np.testing.assert_allclose(out[:2, 0], 100 + shift(t[:2]), atol=1e-9)
     linear = 100 + (1 - w[2]) * shift(times[4]) + w[2] * shift(times[5])
     np.testing.assert_allclose(out[2], [linear, 50.0])  # no frame after 5: the straight line
     hs[1] = np.nan  # frame 1 not located: samples between 2 and 3 are blended linearly
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(3, bool), times)
     np.testing.assert_allclose(out[0, 0], 100 + 0.7 * shift(times[2]) + 0.3 * shift(times[3]))
 
 
@@ -175,7 +175,7 @@ def test_where_a_frame_sees_the_corners_across_its_horizon_the_positions_decide(
     hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
     hs[3] = np.linalg.inv(np.array([[1, 0, 0], [0, 1, 0], [-0.015, 0, 1.0]]))
     np.testing.assert_allclose(apply(hs[3], und)[0, 0], 40.0)
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
     np.testing.assert_allclose(out[0, 0], 1930 / 16)
 
 
@@ -198,7 +198,7 @@ def test_a_frame_with_a_singular_homography_leaves_the_positions_to_decide():
     i0, i1, w = np.array([1]), np.array([2]), np.array([0.5])
     hs = np.stack([np.array([[1, 0, 10.0 * k], [0, 1, 0], [0, 0, 1]]) for k in range(4)])
     hs[3] = [[1, 0, 30], [0, 0, 0], [0, 0, 1]]
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(1, bool), times, (100, 100))
     np.testing.assert_allclose(out[0], [1840 / 16, 850 / 16])
 
 
@@ -249,13 +249,13 @@ def test_gaze_is_mapped_through_the_corners_where_its_own_time_puts_them():
     t = (1 - w) * times[i0] + w * times[i1]
     und = np.array([_sweep_seen(t[0]).mean(axis=0), [600.0, 420.0]])  # the picture's centre; off it
     truth = np.array([apply(_sweep_ref_from_frame(s), p[None])[0] for s, p in zip(t, und, strict=True)])
-    out = _located_positions(hs, 0, i0, i1, w, und, np.ones(2, bool), times, (100, 100))
+    out = located_positions(hs, 0, i0, i1, w, und, np.ones(2, bool), times, (100, 100))
     np.testing.assert_allclose(out, truth, atol=1e-3)  # the truth's homographies are float32's
     hs[0] = _tilted_about_centre(hs[0], 0.0025)
     assert np.abs(apply(hs[0], _sweep_seen(0.0)) - SWEEP_REF).max() > 5.0
-    out = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times, (100, 100))
+    out = located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times, (100, 100))
     assert np.hypot(*(out[0] - truth[0])) < 0.1
-    positions = _located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times)
+    positions = located_positions(hs, 0, i0[:1], i1[:1], w[:1], und[:1], np.ones(1, bool), times)
     assert np.hypot(*(positions[0] - truth[0])) > 3.0
 
 
@@ -283,8 +283,8 @@ def test_gaze_is_mapped_through_the_corners_of_the_region_the_homographies_are_m
     truth = apply(_sweep_ref_from_frame(t), und)[0]
     args = (hs, 0, np.array([1]), np.array([2]), np.array([0.5]), und, np.ones(1, bool), times,
             (100, 100), 3.0)
-    assert np.hypot(*(_located_positions(*args, region)[0] - truth)) < 0.01
-    assert np.hypot(*(_located_positions(*args)[0] - truth)) > 0.03
+    assert np.hypot(*(located_positions(*args, region)[0] - truth)) < 0.01
+    assert np.hypot(*(located_positions(*args)[0] - truth)) > 0.03
 
 
 def _nested_gaze() -> tuple[list[AOI], pd.DataFrame]:

@@ -33,7 +33,7 @@ def test_two_lines_make_a_study(folders):
     refs = tuple(str(folders / "refs" / n) for n in ("poster.png", "shelf.png"))
     assert study.recordings[0].references == refs
     assert study.recordings[0].route == {"path": str(folders / "rec" / "p01")}
-    assert (study.report, study.exports, study.task_frames, study.tracker) == (True, (), 1800, {})
+    assert (study.report, study.exports, study.task_frames, study.tracker) == (True, (), 300, {})
 
 
 def test_recording_tables_override_and_define(folders):

@@ -18,7 +18,7 @@ Every key, with its default:
 ``fixations``      ``ivt`` or ``idt``
 ``exports``        table formats written per recording: ``csv``, ``parquet``, ``eyetrace``
 ``report``         an HTML report per recording and one for the study (true)
-``task_frames``    frames of video registered by one task (1800); whole work chunks
+``task_frames``    frames of video registered by one task (300: one work chunk)
 ``[tracker]``      settings of :class:`~gazemap.tracking.config.TrackerConfig` by name
 =================  =========================================================================
 
@@ -86,7 +86,7 @@ class Study:
     tracker: dict[str, Any] = field(default_factory=dict)
     exports: tuple[str, ...] = ()
     report: bool = True
-    task_frames: int = 1800
+    task_frames: int = 300
 
 
 class _Lines:
@@ -172,7 +172,7 @@ def read_study(path: str | Path) -> Study:
     for fmt in exports:
         if fmt not in EXPORTS:
             raise r.fail("", "exports", f"{fmt!r} is not one of {', '.join(EXPORTS)}")
-    if top.get("task_frames", 1800) < 1:
+    if top.get("task_frames", 300) < 1:
         raise r.fail("", "task_frames", "must be 1 or more")
     tables = top.get("recording", {})
     listed = r.files("", "recordings", top.get("recordings", []), folders=True)
@@ -199,7 +199,7 @@ def read_study(path: str | Path) -> Study:
     if not kept:
         raise r.fail("", "recordings", "the study names no recording")
     return Study(r.path, tuple(kept), tracker, tuple(exports), top.get("report", True),
-                 top.get("task_frames", 1800))
+                 top.get("task_frames", 300))
 
 
 def _tracker(r: _Reader, data: dict[str, Any]) -> dict[str, Any]:

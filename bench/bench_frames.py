@@ -1,0 +1,89 @@
+"""How fast the workbench answers frame requests: stepping one frame on, playing, and
+jumping to random frames, over loopback from a running server, at the recording's size.
+
+    python bench/bench_frames.py [--clips calm:fisheye calm:neon] [--requests 150] [--out bench_out/frames]
+
+Each clip (``scene:lens``, see bench_sizes.py) is rendered once into ``--out``.  Prints
+the median and 95th percentile of the answer times in a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import threading
+import time
+import urllib.request
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from bench_mapping import _machine  # noqa: E402
+
+from gazemap.synth import SynthOptions, synthesize  # noqa: E402
+from gazemap.ui.server import serve  # noqa: E402
+
+
+def _server(folder: Path) -> tuple[str, object]:
+    held: dict = {}
+    ready = threading.Event()
+
+    def on_ready(address, server):
+        held.update(address=address, server=server)
+        ready.set()
+
+    threading.Thread(target=serve, args=([folder], 0, False, "bench", on_ready), daemon=True).start()
+    ready.wait(30)
+    while not held["server"].started:
+        time.sleep(0.05)
+    return held["address"].split("/?")[0], held["server"]
+
+
+def _get(url: str, data: bytes | None = None) -> float:
+    t = time.perf_counter()
+    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"} if data else {})
+    with urllib.request.urlopen(req, timeout=60) as r:
+        r.read()
+    return (time.perf_counter() - t) * 1000
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--clips", nargs="+", default=["calm:fisheye", "calm:neon"])
+    ap.add_argument("--requests", type=int, default=150, help="frames stepped through (at most 250)")
+    ap.add_argument("--out", type=Path, default=Path("bench_out/frames"))
+    args = ap.parse_args()
+    rows = []
+    for clip in args.clips:
+        scene, lens = clip.split(":")
+        folder = args.out.resolve() / clip.replace(":", "_")
+        if not (folder / "rec").exists():
+            synthesize(folder / "rec", SynthOptions(scene=scene, seconds=10.0, seed=1, lens=lens))
+        base, server = _server(folder)
+        tok = "token=bench"
+        _get(f"{base}/api/recordings?{tok}", b'{"path": "rec"}')
+        info_url = f"{base}/api/recordings/r1/frames"
+        step = [_get(f"{info_url}/{k}.jpg?{tok}") for k in range(args.requests)]
+        rng = random.Random(0)
+        unseen = rng.sample(range(args.requests, 300), min(50, 300 - args.requests))  # not kept yet
+        jumps = [_get(f"{info_url}/{k}.jpg?{tok}") for k in unseen]
+        size = Path(folder / "rec" / "camera.json").read_text()
+        import json
+
+        cam = json.loads(size)
+        for label, ms in (("step one frame on", step[1:]), ("jump to a random frame", jumps)):
+            rows.append((clip, f"{cam['width']}x{cam['height']}", label, float(np.median(ms)),
+                         float(np.percentile(ms, 95))))
+        server.should_exit = True  # type: ignore[attr-defined]
+    print(f"{_machine()}, {date.today()}\n")
+    print("| clip | size | request | median ms | p95 ms |\n|---|---|---|---|---|")
+    for clip, size, label, med, p95 in rows:
+        print(f"| {clip} | {size} | {label} | {med:.1f} | {p95:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
