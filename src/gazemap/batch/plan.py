@@ -189,6 +189,9 @@ def plan_study(study: Study, out: Path) -> Planned:
     failures: dict[str, str] = {}
     minutes: dict[str, float] = {}
     for plan in study.recordings:
+        path = Path(plan.route.get("path", "")).resolve()
+        if "path" in plan.route and (path == out.resolve() or out.resolve() in path.parents):
+            continue  # the study's own output, listed by a glob such as "*"
         try:
             found, minutes[plan.name] = _recording_tasks(study, plan, out)
         except GazemapError as exc:
