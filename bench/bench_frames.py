@@ -3,14 +3,17 @@ jumping to random frames, over loopback from a running server, at the recording'
 
     python bench/bench_frames.py [--clips calm:fisheye calm:neon] [--requests 150] [--out bench_out/frames]
 
-Each clip (``scene:lens``, see bench_sizes.py) is rendered once into ``--out``.  Prints
+Each clip (``scene:lens``, see bench_sizes.py) is rendered once into ``--out``; a clip
+may also be a recording folder of any format.  Prints
 the median and 95th percentile of the answer times in a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import random
+import shutil
 import sys
 import threading
 import time
@@ -28,7 +31,7 @@ from gazemap.synth import SynthOptions, synthesize  # noqa: E402
 from gazemap.ui.server import serve  # noqa: E402
 
 
-def _server(folder: Path) -> tuple[str, object]:
+def _server(folders: list[Path]) -> tuple[str, object]:
     held: dict = {}
     ready = threading.Event()
 
@@ -36,7 +39,7 @@ def _server(folder: Path) -> tuple[str, object]:
         held.update(address=address, server=server)
         ready.set()
 
-    threading.Thread(target=serve, args=([folder], 0, False, "bench", on_ready), daemon=True).start()
+    threading.Thread(target=serve, args=(folders, 0, False, "bench", on_ready), daemon=True).start()
     ready.wait(30)
     while not held["server"].started:
         time.sleep(0.05)
@@ -59,24 +62,31 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for clip in args.clips:
-        scene, lens = clip.split(":")
-        folder = args.out.resolve() / clip.replace(":", "_")
-        if not (folder / "rec").exists():
-            synthesize(folder / "rec", SynthOptions(scene=scene, seconds=10.0, seed=1, lens=lens))
-        base, server = _server(folder)
+        project = args.out.resolve() / "project" / Path(clip).name.replace(":", "_")
+        shutil.rmtree(project, ignore_errors=True)
+        project.mkdir(parents=True)
+        if Path(clip).is_dir():  # a recording of any format, left where it is (read only)
+            name = str(Path(clip).resolve())
+            base, server = _server([project, Path(clip).resolve()])
+        else:
+            scene, lens = clip.split(":")
+            name = str(args.out.resolve() / clip.replace(":", "_") / "rec")
+            if not Path(name).exists():
+                synthesize(Path(name), SynthOptions(scene=scene, seconds=10.0, seed=1, lens=lens))
+            base, server = _server([project, Path(name)])
         tok = "token=bench"
-        _get(f"{base}/api/recordings?{tok}", b'{"path": "rec"}')
-        info_url = f"{base}/api/recordings/r1/frames"
-        step = [_get(f"{info_url}/{k}.jpg?{tok}") for k in range(args.requests)]
+        _get(f"{base}/api/recordings?{tok}", json.dumps({"path": name}).encode())
+        with urllib.request.urlopen(f"{base}/api/recordings/r1/info?{tok}") as r:
+            info = json.loads(r.read())
+        frames = info["frame_count"]
+        url = f"{base}/api/recordings/r1/frames"
+        stepped = min(args.requests, frames // 2)
+        step = [_get(f"{url}/{k}.jpg?{tok}") for k in range(stepped)]
         rng = random.Random(0)
-        unseen = rng.sample(range(args.requests, 300), min(50, 300 - args.requests))  # not kept yet
-        jumps = [_get(f"{info_url}/{k}.jpg?{tok}") for k in unseen]
-        size = Path(folder / "rec" / "camera.json").read_text()
-        import json
-
-        cam = json.loads(size)
+        unseen = rng.sample(range(stepped, frames), min(50, frames - stepped))  # not kept yet
+        jumps = [_get(f"{url}/{k}.jpg?{tok}") for k in unseen]
         for label, ms in (("step one frame on", step[1:]), ("jump to a random frame", jumps)):
-            rows.append((clip, f"{cam['width']}x{cam['height']}", label, float(np.median(ms)),
+            rows.append((Path(clip).name, f"{info['width']}x{info['height']}", label, float(np.median(ms)),
                          float(np.percentile(ms, 95))))
         server.should_exit = True  # type: ignore[attr-defined]
     print(f"{_machine()}, {date.today()}\n")
