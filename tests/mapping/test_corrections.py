@@ -52,7 +52,7 @@ def test_the_command_line_honours_them(out, capsys):
     metrics = pd.read_csv(out / "aoi_metrics.csv").set_index("aoi")
     base = analyze(plain).aoi_metrics.set_index("aoi")
     assert metrics.loc[fix["aoi"], "fixation_count"] == base.loc[fix["aoi"], "fixation_count"] - 1
-    assert cli(["export", str(out)]) == 0
+    assert cli(["export", str(out), "--format", "csv"]) == 0
     exported = pd.read_csv(out / "export" / "csv" / "gaze.csv")
     span = (exported["timestamp"] >= fix["onset"]) & (exported["timestamp"] <= fix["offset"])
     assert set(exported.loc[span, "status"]) <= {"off_reference", "low_confidence"}

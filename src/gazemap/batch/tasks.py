@@ -14,9 +14,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pandas as pd
-
 from .._io import atomic_file
 from ..mapping.aoi import load_aois, reference_aois
 from ..references import load_reference
@@ -163,8 +160,3 @@ def _study(spec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
 
 _KINDS = {"register": _register, "map": _map, "analyze": _analyze, "study": _study}
 
-
-def share_mapped(gaze: pd.DataFrame) -> float:
-    """The share of samples in the mapped section that were mapped onto a reference."""
-    inside = gaze["status"] != "outside_video"
-    return float(np.mean(gaze["status"][inside] == "mapped")) if inside.any() else 0.0
