@@ -87,7 +87,7 @@ def run(out: Path) -> int:
           "reference view); annotations.csv is the truth written as hand annotations; "
           f"heatmap_{busiest}.png is the heatmap command's output (any number of mappings)")
     print(f"\nto open the recording in the workbench (a local web app):\n  .venv/bin/gazemap ui {out}"
-          f"\nthen Open {rec} in its Recordings list")
+          f"\nthen Open {rec.resolve()} in its Recordings list")
     return 0
 
 
