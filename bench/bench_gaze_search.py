@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_mapping import _machine, _recording, _score  # noqa: E402
 
 from gazemap import open_recording  # noqa: E402
-from gazemap.mapping import engine, map_recording  # noqa: E402
+from gazemap.mapping import jobs, map_recording  # noqa: E402
 from gazemap.references import load_reference  # noqa: E402
 
 
@@ -35,18 +35,18 @@ def main() -> None:
     print(f"# the search around the gaze; {_machine()}; {date.today()}\n")
     print("| scene | gaze hint | F1 | located | median err % | p95 err % | false visible | mapping s |")
     print("|---|---|---|---|---|---|---|---|")
-    with_hint = engine._Job._gaze_at
+    with_hint = jobs.Job._gaze_at
     for scene in args.scenes:
         path = _recording(args.out, scene, args.seed)
         refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
         for hint in (True, False):
-            engine._Job._gaze_at = with_hint if hint else (lambda self, index: None)  # type: ignore[method-assign]
+            jobs.Job._gaze_at = with_hint if hint else (lambda self, index: None)  # type: ignore[method-assign]
             try:
                 t = time.perf_counter()
                 result = map_recording(open_recording(path), refs)
                 seconds = time.perf_counter() - t
             finally:
-                engine._Job._gaze_at = with_hint  # type: ignore[method-assign]
+                jobs.Job._gaze_at = with_hint  # type: ignore[method-assign]
             s = _score(path, result, refs)
             print(f"| {scene} | {'yes' if hint else 'no'} | {s['f1']:.4f} | {s['located']:.3f} | "
                   f"{s['median_err_pct']:.4f} | {s['p95_err_pct']:.3f} | {s['false_visible']:.4f} | "

@@ -398,14 +398,14 @@ def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_pat
 def test_jobs_that_overlap_hold_opencv_to_one_thread_together():
     """The last job out puts back OpenCV's thread count from before the first came in,
     also when it ends with an error."""
-    from gazemap.mapping.engine import _opencv_threads
+    from gazemap.mapping.jobs import opencv_threads
 
     before = cv2.getNumThreads()
     cv2.setNumThreads(3)
     try:
-        first = _opencv_threads(1)
+        first = opencv_threads(1)
         first.__enter__()
-        with pytest.raises(RuntimeError, match="a failed job"), _opencv_threads(1):
+        with pytest.raises(RuntimeError, match="a failed job"), opencv_threads(1):
             first.__exit__(None, None, None)  # the first job ends while the second runs
             assert cv2.getNumThreads() == 1
             raise RuntimeError("a failed job")
@@ -551,7 +551,7 @@ def test_a_followed_reference_is_handed_over_to_the_next_chunk(small, monkeypatc
 def test_occlusion_check_is_given_the_views_motion_into_each_frame(small, monkeypatch):
     """Every occlusion check gets the view's motion into its frame (a vector), so that it
     can look through motion blur; the small clip's view moves, so some are not zero."""
-    from gazemap.mapping import engine
+    from gazemap.mapping import jobs
 
     motions: list[np.ndarray] = []
 
@@ -559,8 +559,8 @@ def test_occlusion_check_is_given_the_views_motion_into_each_frame(small, monkey
         motions.append(np.asarray(args[7] if len(args) > 7 else kw["motion"]))
         return patch_scores(*args, **kw)
 
-    patch_scores = engine.patch_scores
-    monkeypatch.setattr(engine, "patch_scores", spy)
+    patch_scores = jobs.patch_scores
+    monkeypatch.setattr(jobs, "patch_scores", spy)
     map_recording(open_recording(small), _refs(small))
     assert motions and all(m.shape == (2,) and np.isfinite(m).all() for m in motions)
     assert max(float(np.hypot(*m)) for m in motions) > 1.0

@@ -1,0 +1,75 @@
+"""The settings of a mapping (:class:`MapConfig`), each with its unit."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from ..errors import ConfigError
+from ..recording import LOW_CONFIDENCE
+from ..tracking.config import TrackerConfig
+from .occlusion import OcclusionConfig
+from .timeline import CUBIC_REACH
+
+__all__ = ["MapConfig", "keyed_settings", "NOT_KEYED"]
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
+    low_confidence: float = LOW_CONFIDENCE
+    """Samples below this confidence are reported, not mapped (0..1)."""
+    balance: float = 1.0
+    """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
+    keyframe_polish: bool = False
+    """Keyframe mode: polish registrations and align tracked frames densely
+    (``TrackerConfig.polish`` and ``snap_dense``, both set from this).  Off: against
+    a keyframe (noise, compression and vignetting of the video in it) it made the calm and
+    fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
+    0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
+    cubic_reach: float = CUBIC_REACH
+    """Where the cubic through the reference's corners in four frames does not outline a
+    view (their corners straddle a frame's horizon, or the cubic's outline is not convex),
+    a gaze sample is placed on the cubic through its positions in the four frames only
+    where all four put it within this many times the reference's size of the reference;
+    elsewhere on the straight line between its two frames (see ``_near``) (reference sizes)."""
+    occlusion_check: str = "auto"
+    """``auto``: a sample whose surroundings in the frame do not match the reference is
+    reported occluded; ``off``: never (a reference showing changing content, a screen).
+    Applied as the outputs are assembled, so it is not part of the cache key."""
+    changing_share: float = 0.5
+    """An AOI is suggested to show changing content where at least this share of its
+    occluded samples came while its reference was registered firmly, at least as many
+    inliers as its median located frame; a person in front takes points from view (share)."""
+    changing_occluded: float = 0.25
+    """... and at least this share of its samples (and 10) were called occluded (share)."""
+    workers: int = 0
+    """Threads that compute chunks at once; 0: one per CPU core, at most 4 (count).  The
+    results do not depend on it (nor on the cache key): each chunk is computed alike."""
+    keyframe_margin: float = 0.04
+    """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
+    side, for the ROI's own border (the edge of a picture against its frame) (share).
+    Wider margins take in the frame and the wall, alike around every picture of a
+    gallery: at 0.1 one picture's plane was registered onto another (precision 0.95
+    instead of 1.0 on the fast scenes); 0 located 1-3 % fewer samples on one of them."""
+
+    def __post_init__(self) -> None:
+        if self.workers < 0:
+            raise ConfigError(f"workers must be 0 (one per core) or more, got {self.workers}")
+        if self.occlusion_check not in ("auto", "off"):
+            raise ConfigError(f"occlusion_check must be auto or off, not {self.occlusion_check!r}")
+        if self.cubic_reach < 0:
+            raise ConfigError(f"cubic_reach must be 0 or more, got {self.cubic_reach}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+NOT_KEYED = ("workers", "occlusion_check", "changing_share", "changing_occluded")
+"""MapConfig fields the per-frame results do not depend on (not in the cache key)."""
+
+
+def keyed_settings(config: MapConfig) -> dict[str, Any]:
+    """The settings the per-frame registrations depend on."""
+    return {k: v for k, v in config.to_dict().items() if k not in NOT_KEYED}
