@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from gazemap.mapping.aoi import whole_image_aoi
-from gazemap.mapping.engine import MapConfig, MappingResult, _assemble
+from gazemap.mapping.engine import MapConfig, MappingResult, assemble
 from gazemap.recording import Recording
 from gazemap.references import Reference
 from gazemap.video import VideoReader
@@ -52,7 +52,7 @@ def mapped_from_frames(rec: Recording, refs: list[Reference], p: np.ndarray, hs:
     occl = {r.name: np.full(len(rec.gaze), np.nan) for r in refs}
     aois = [whole_image_aoi(r.name, *r.size) for r in refs]
     und = rec.camera.undistorted_from_raw(rec.gaze.xy, p)
-    result = _assemble(rec, refs, aois, MapConfig(), (0, n), und, hs, status, inliers, occl)
+    result = assemble(rec, refs, aois, MapConfig(), (0, n), und, hs, status, inliers, occl)
     total = time.perf_counter() - t_start
     result.run.update({"method": method, "frames_per_second": n / total, "timings": {"total_s": total}})
     return result

@@ -17,7 +17,7 @@ from ..recording import Recording, check_clock
 from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, feature_name
 from ..video import VideoReader
 from .cache import digest, fingerprint_file
-from .engine import MapConfig, MappingResult, _assemble, finish
+from .engine import MapConfig, MappingResult, assemble, finish
 from .keyframe import keyframe_aois
 
 __all__ = ["map_chain", "precompute", "chain_key"]
@@ -87,7 +87,7 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     und = recording.camera.undistorted_from_raw(recording.gaze.xy, p)
     t = time.perf_counter()
     occl = np.full(len(recording.gaze), np.nan)
-    result = _assemble(recording, [ref], aois, config, (f0, f1), und, {ref.name: hs},
+    result = assemble(recording, [ref], aois, config, (f0, f1), und, {ref.name: hs},
                        {ref.name: res.status}, {ref.name: res.inliers}, {ref.name: occl})
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start

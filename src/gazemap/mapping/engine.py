@@ -82,7 +82,7 @@ def map_recording(
     timings["decode_s"] = stage * share  # the stage's wall time, split as the threads spent it
     timings["registration_s"] = stage - timings["decode_s"]
     t = time.perf_counter()
-    result = _assemble(recording, loaded, aois, config, (f0, f1), job.gaze_und, hs, status,
+    result = assemble(recording, loaded, aois, config, (f0, f1), job.gaze_und, hs, status,
                        inliers, occl)
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
@@ -141,10 +141,15 @@ def finish(result: MappingResult, rec: Recording) -> None:
                                       "confidence": g.confidence})
 
 
-def _assemble(rec: Recording, references: list[Reference], aois: list[AOI], config: MapConfig,
+def assemble(rec: Recording, references: list[Reference], aois: list[AOI], config: MapConfig,
               section: tuple[int, int], und: Array, hs: dict[str, Array],
               status: dict[str, NDArray[np.int8]], inliers: dict[str, NDArray[np.int32]],
               occl: dict[str, Array]) -> MappingResult:
+    """The mapping's outputs from the per-frame results of a section (``hs``: each
+    reference's homographies, undistorted scene -> reference pixels, with ``status`` and
+    ``inliers`` per frame; ``occl``: each sample's occlusion score) and the gaze
+    undistorted (``und``): each sample's reference, place, AOI and status.  Every method
+    ends here (the chain method and the naive peer too)."""
     f0, f1 = section
     g = rec.gaze
     n = len(g)
