@@ -7,8 +7,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from ._cli_args import parser
 from .errors import CancelledError, GazemapError
 
@@ -84,22 +82,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _section(rec, args: argparse.Namespace) -> tuple[int, int] | None:
-    from .errors import ConfigError
+    from .recording import section_frames
 
-    if args.start is None and args.end is None:
-        return None
-    if args.frames:
-        first = int(args.start) if args.start is not None else 0
-        stop = int(args.end) + 1 if args.end is not None else rec.frame_count
-    else:
-        rel = rec.frame_times - rec.frame_times[0]
-        first = int(np.searchsorted(rel, args.start, side="left")) if args.start is not None else 0
-        stop = int(np.searchsorted(rel, args.end, side="right")) if args.end is not None \
-            else rec.frame_count
-    if not 0 <= first < stop <= rec.frame_count:
-        raise ConfigError(f"section {args.start}..{args.end} holds no frames of the video "
-                          f"(0..{rec.frame_count - 1})")
-    return first, stop
+    return section_frames(rec, args.start, args.end, args.frames)
 
 
 def _cmd_map(args: argparse.Namespace) -> int:

@@ -290,3 +290,24 @@ def describe(rec: Recording) -> tuple[dict[str, Any], list[Problem]]:
     problems += _clock_problems(rec) + _plausibility_problems(rec)
     problems += _gap_problems(rec) + _coverage_problems(rec) + _video_problems(rec)
     return summary, problems
+
+
+def section_frames(rec: Recording, start: float | None, end: float | None,
+                   by_frames: bool = False) -> tuple[int, int] | None:
+    """The frames (first, stop) from ``start`` to ``end``: seconds from the first frame
+    (``by_frames``: frame numbers, ``end`` included); None where neither is given."""
+    from .errors import ConfigError
+
+    if start is None and end is None:
+        return None
+    if by_frames:
+        first = int(start) if start is not None else 0
+        stop = int(end) + 1 if end is not None else rec.frame_count
+    else:
+        rel = rec.frame_times - rec.frame_times[0]
+        first = int(np.searchsorted(rel, start, side="left")) if start is not None else 0
+        stop = int(np.searchsorted(rel, end, side="right")) if end is not None else rec.frame_count
+    if not 0 <= first < stop <= rec.frame_count:
+        raise ConfigError(f"section {start}..{end} holds no frames of the video "
+                          f"(0..{rec.frame_count - 1})")
+    return first, stop

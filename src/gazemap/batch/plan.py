@@ -25,12 +25,12 @@ from typing import Any
 from .. import __version__
 from ..mapping.cache import digest, fingerprint_file
 from ..mapping.engine import MapConfig, chunk_numbers, keyed_settings, recording_digest, reference_digest
-from ..recording import Recording
+from ..recording import Recording, section_frames
 from ..references import load_reference
 from ..tracking.config import TrackerConfig
 from .study import RecordingPlan, Study
 
-__all__ = ["Task", "Planned", "plan_study", "map_config", "open_route", "section_of", "BOOKS",
+__all__ = ["Task", "Planned", "plan_study", "map_config", "open_route", "BOOKS",
            "manifest_path", "why"]
 
 BOOKS = ".batch"
@@ -62,8 +62,10 @@ class Planned:
     """Minutes of video mapped per recording."""
 
 
-def map_config(study: Study, plan: RecordingPlan) -> MapConfig:
-    return MapConfig(tracker=TrackerConfig(**study.tracker), occlusion_check=plan.occlusion, workers=1)
+def map_config(tracker: dict[str, Any], occlusion: str) -> MapConfig:
+    """A study's mapping settings: its tracker settings, a recording's occlusion check,
+    one thread (a worker is one)."""
+    return MapConfig(tracker=TrackerConfig(**tracker), occlusion_check=occlusion, workers=1)
 
 
 def open_route(route: dict[str, Any]) -> Recording:
@@ -75,22 +77,6 @@ def open_route(route: dict[str, Any]) -> Recording:
     from ..readers import open_recording
 
     return open_recording(route["path"], route.get("format") or None)
-
-
-def section_of(rec: Recording, plan: RecordingPlan) -> tuple[int, int] | None:
-    """The frames (first, stop) of the plan's section, as ``gazemap map --start/--end``."""
-    import numpy as np
-
-    from ..errors import ConfigError
-
-    if plan.start is None and plan.end is None:
-        return None
-    rel = rec.frame_times - rec.frame_times[0]
-    first = int(np.searchsorted(rel, plan.start, side="left")) if plan.start is not None else 0
-    stop = int(np.searchsorted(rel, plan.end, side="right")) if plan.end is not None else rec.frame_count
-    if not 0 <= first < stop <= rec.frame_count:
-        raise ConfigError(f"section {plan.start}..{plan.end} s holds no frames of the video")
-    return first, stop
 
 
 def manifest_path(out: Path, task_id: str) -> Path:
@@ -117,8 +103,8 @@ def _recording_tasks(study: Study, plan: RecordingPlan, out: Path) -> tuple[list
 
     rec = open_route(plan.route)
     check_clock(rec)
-    section = section_of(rec, plan)
-    config = map_config(study, plan)
+    section = section_frames(rec, plan.start, plan.end)
+    config = map_config(study.tracker, plan.occlusion)
     spec = {"name": plan.name, "route": plan.route, "out": str(out), "tracker": study.tracker,
             "occlusion": plan.occlusion, "section": list(section or (0, rec.frame_count))}
     if plan.keyframe is not None:

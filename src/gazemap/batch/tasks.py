@@ -19,7 +19,6 @@ from ..mapping.aoi import load_aois, reference_aois
 from ..references import load_reference
 from .outputs import study_outputs
 from .plan import BOOKS, Task, manifest_path, map_config, open_route
-from .study import RecordingPlan, Study
 
 __all__ = ["run_task", "cache_dir", "VOLATILE"]
 
@@ -57,14 +56,8 @@ def finish(task: Task, outputs: list[str], stats: dict[str, Any]) -> dict[str, A
     return done
 
 
-def _plan(spec: dict[str, Any]) -> RecordingPlan:
-    return RecordingPlan(spec["name"], spec["route"], tuple(spec["references"]), spec.get("aois", ""),
-                         spec["occlusion"])
-
-
 def _config(spec: dict[str, Any]):
-    study = Study(Path(spec["out"]), (), spec["tracker"])
-    return map_config(study, _plan(spec))
+    return map_config(spec["tracker"], spec["occlusion"])
 
 
 def _register(spec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
