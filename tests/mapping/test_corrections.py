@@ -30,7 +30,7 @@ def test_a_fixation_placed_elsewhere_moves_its_samples_and_the_metrics(out):
     corrected = read_result(out)
     g = corrected.gaze
     span = (g["timestamp"] >= fix["onset"]) & (g["timestamp"] <= fix["offset"]) & (g["status"] == "mapped")
-    assert span.sum() == fix["samples"] or span.sum() > 0
+    assert span.sum() > 0  # the fixation's usable samples
     assert (g.loc[span, "reference"] == ref.name).all() and (g.loc[span, "aoi"] == ref.name).all()
     assert np.allclose(g.loc[span, ["ref_x", "ref_y"]].to_numpy(), [ref.size[0] / 2, ref.size[1] / 2])
     assert corrected.run["corrections"] == 1
