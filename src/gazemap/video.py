@@ -9,7 +9,7 @@ array stays valid while you hold it.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,15 @@ class VideoInfo:
     """Presentation time stamps of every frame, ascending, in ``time_base`` units."""
     time_base: Fraction
     codec: str
+    keyframes: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    """Indices of the frames a decoder can start from (seeking lands on the one before)."""
+
+    @property
+    def longest_gop(self) -> int:
+        """Most frames decoded to reach any frame from the keyframe before it."""
+        if len(self.keyframes) == 0:
+            return self.frame_count
+        return int(np.diff(np.append(self.keyframes, self.frame_count)).max())
 
     @property
     def frame_times(self) -> NDArray[np.float64]:
@@ -77,16 +86,20 @@ def probe(path: str | Path) -> VideoInfo:
     try:
         stream = container.streams.video[0]
         pts: list[int] = []
+        key_pts: list[int] = []
         try:
             for packet in container.demux(stream):
                 if packet.size and packet.pts is not None:
                     pts.append(packet.pts)
+                    if packet.is_keyframe:
+                        key_pts.append(packet.pts)
         except av.error.FFmpegError as exc:
             raise FormatError(f"video is damaged ({exc.__class__.__name__})", path) from None
         ctx = stream.codec_context
-        info = VideoInfo(path, int(ctx.width), int(ctx.height), len(pts),
-                         np.sort(np.asarray(pts, dtype=np.int64)),
-                         Fraction(stream.time_base), str(ctx.name))
+        ordered = np.sort(np.asarray(pts, dtype=np.int64))
+        keyframes = np.searchsorted(ordered, np.asarray(key_pts, dtype=np.int64)).astype(np.int64)
+        info = VideoInfo(path, int(ctx.width), int(ctx.height), len(pts), ordered,
+                         Fraction(stream.time_base), str(ctx.name), np.unique(keyframes))
     finally:
         container.close()
     if info.frame_count == 0 or info.width == 0:
@@ -183,10 +196,12 @@ class VideoWriter:
 
     ``times`` passed to :meth:`write` become presentation times (seconds from the
     first frame, on a 1/90000 s clock); without them frames are spaced at ``fps``.
+    ``options`` are further encoder options (FFmpeg's names, as strings).
     """
 
     def __init__(self, path: str | Path, width: int, height: int, fps: float = 30.0,
-                 codec: str = "libx264", crf: int = 20, preset: str = "veryfast"):
+                 codec: str = "libx264", crf: int = 20, preset: str = "veryfast",
+                 options: dict[str, str] | None = None):
         self.path = Path(path)
         self._container: Any = av.open(str(self.path), "w")
         stream: Any = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
@@ -197,7 +212,7 @@ class VideoWriter:
         # refused the second
         stream.time_base = stream.codec_context.time_base = Fraction(1, 90000)
         if codec == "libx264":
-            stream.options = {"crf": str(crf), "preset": preset}
+            stream.options = {"crf": str(crf), "preset": preset, **(options or {})}
         self._stream = stream
         self._fps = fps
         self._count = 0

@@ -11,8 +11,10 @@ site only), or in the ``X-Gazemap-Token`` header.  Errors are one line of JSON,
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import secrets
+from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +39,13 @@ def _error(status: int, message: str) -> JSONResponse:
 
 def create_app(folders: list[Path], token: str) -> FastAPI:
     bench = Workbench(folders)
-    app = FastAPI(title="gazemap workbench", docs_url=None, redoc_url=None)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield
+        bench.close()  # stops background copying; a half-made copy is removed
+
+    app = FastAPI(title="gazemap workbench", docs_url=None, redoc_url=None, lifespan=lifespan)
     app.state.bench = bench
 
     @app.middleware("http")

@@ -50,8 +50,15 @@ class Workbench:
 
                 entry = self.project.recording(rid)
                 rec = open_recording(self.sandbox.resolve(entry["path"]), entry.get("format"))
-                self._open[rid] = (rec, FrameSource(rec))
+                self._open[rid] = (rec, FrameSource(rec, scrub_folder=self.project.folder))
             return self._open[rid]
+
+    def close(self) -> None:
+        """Close every open recording's frames (and stop making scrubbing copies)."""
+        with self._lock:
+            sources, self._open = list(self._open.values()), {}
+        for _, frames in sources:
+            frames.close()
 
     def add_recording(self, path: str, fmt: str | None = None) -> dict[str, Any]:
         from ..readers import open_recording
@@ -67,7 +74,8 @@ class Workbench:
         return {"summary": _plain(summary), "problems": [p.message for p in problems],
                 "frame_count": rec.frame_count, "frame_rate": rec.frame_rate,
                 "width": rec.camera.width, "height": rec.camera.height, "first_frame_time": t0,
-                "frame_times": [round(float(t) - t0, 6) for t in rec.frame_times]}
+                "frame_times": [round(float(t) - t0, 6) for t in rec.frame_times],
+                "scrubbing_copy": self.frames(rid).scrub_status()}
 
     def gaze(self, rid: str, first: int, stop: int) -> list[dict[str, Any]]:
         """The gaze samples nearest to frames ``first .. stop - 1``, raw scene pixels."""
