@@ -51,7 +51,7 @@ class TrackerConfig:
     """Most frames between SIFT searches around the gaze (frames)."""
     whole_search: bool = True
     """Where the SIFT search around the gaze fails, look for the reference there as a whole
-    picture (:meth:`AnchorTracker._find_whole`): a template of it, smeared along the view's
+    picture (:func:`~gazemap.tracking.search.find_whole`): a template of it, smeared along the view's
     motion, then aligned densely.  For pictures of alike blobs (the ratio test rejects
     their keypoints) and views smeared by a turn."""
     whole_min_motion: float = 0.01
@@ -162,7 +162,7 @@ class TrackerConfig:
     """Where a registration after a fast turn finds a reference off where its tracked
     points put it, it is followed back, and the frames tracked since the previous
     registration are put between the two estimates, the nearer registration weighing
-    more (:meth:`AnchorTracker._settle_back`)."""
+    more (:func:`~gazemap.tracking.backward.settle_back`)."""
     settle_min_motion: float = 0.03
     """Settled back only where the view moved this much in a frame since the previous
     registration (share of the width per frame): a smear that points slide in.  In slower views a
@@ -182,7 +182,7 @@ class TrackerConfig:
     and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
     snap: bool = True
     """Re-estimate each tracked frame's homography from its points aligned to the warped
-    reference (:meth:`AnchorTracker._snap`; where ``snap_dense`` is off
+    reference (:func:`~gazemap.tracking.snap.snap_points`; where ``snap_dense`` is off
     or fails): walk median 0.053 -> 0.039 %, p95 0.42 ->
     0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
     On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
@@ -190,7 +190,7 @@ class TrackerConfig:
     snap_dense: bool = True
     """Align each tracked frame densely (ECC, every pixel's intensity) from where its
     tracked points put the reference, before the corner snap, which is the fallback where
-    the dense alignment fails (:meth:`AnchorTracker._snap_dense`).  A smooth or dark
+    the dense alignment fails (:func:`~gazemap.tracking.snap.snap_dense`).  A smooth or dark
     picture is pinned down by every pixel better than by its few corners, as at the
     registrations' polish.  Off in keyframe mode with
     ``MapConfig.keyframe_polish``."""
@@ -219,7 +219,7 @@ class TrackerConfig:
     where corners slide along edges (ECC's coefficient, -1..1)."""
     coast: bool = True
     """Follow a reference whose tracked points ran out and that no alignment of the whole
-    picture finds, by the blocks of it left in view (:meth:`AnchorTracker._coast`): a
+    picture finds, by the blocks of it left in view (:func:`~gazemap.tracking.coast.coast`): a
     small picture half hidden by people while the view turns."""
     coast_block_px: float = 24.0
     """Side of the blocks matched (px at 1280 px width)."""

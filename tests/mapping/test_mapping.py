@@ -516,21 +516,26 @@ def test_a_followed_reference_is_handed_over_to_the_next_chunk(small, monkeypatc
     """Chunks of 30 frames; every chunk but the first is kept from searching, so it finds
     nothing itself (all lost without the hand-over): references followed to the end of
     the first chunk are followed on through the next, where the normal run has them."""
+    import threading
+
     from gazemap.mapping.engine import MapConfig
+    from gazemap.tracking import anchor
     from gazemap.tracking.anchor import AnchorTracker
     from gazemap.tracking.config import TrackerConfig
 
     rec, refs = open_recording(small), _refs(small)
     cfg = MapConfig(tracker=TrackerConfig(chunk_frames=30))
     normal = map_recording(rec, refs, config=cfg)
-    run_chunk = AnchorTracker.run_chunk
+    run_chunk, search_due = AnchorTracker.run_chunk, anchor.search_due
+    later = threading.local()  # chunks run in threads of their own, one after another in each
 
     def no_search_after_the_first_chunk(self, frames, start, count, *args, **kw):
-        if start > 0:
-            self._search_due = lambda s: False
+        later.chunk = start > 0
         return run_chunk(self, frames, start, count, *args, **kw)
 
     monkeypatch.setattr(AnchorTracker, "run_chunk", no_search_after_the_first_chunk)
+    monkeypatch.setattr(anchor, "search_due",
+                        lambda *a: False if getattr(later, "chunk", False) else search_due(*a))
     handed = map_recording(rec, refs, config=cfg)
     followed = 0
     for r in refs:

@@ -11,10 +11,16 @@ import pytest
 
 from gazemap.camera import CameraModel
 from gazemap.references import Reference
-from gazemap.tracking.anchor import LOST, REGISTERED, TRACKED, AnchorTracker, _State, prepare_reference
+from gazemap.tracking import backward
+from gazemap.tracking.backward import backfill, turned_back
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.homography import apply
+from gazemap.tracking.points import track
+from gazemap.tracking.prepared import PreparedReference, prepare_reference
+from gazemap.tracking.state import LOST, REGISTERED, TRACKED, Context, RefState
 from gazemap.tracking.turn import rotation_from_rays, turn_between
+
+from .scenes import chunk_with, context
 
 CAMERA = CameraModel.ideal(1280, 720)
 K = CAMERA.camera_matrix
@@ -90,40 +96,37 @@ def test_no_turn_is_found_in_a_view_with_nothing_to_follow():
     assert turn_between(CAMERA, K, flat, flat, np.zeros(2), TrackerConfig()) is None
 
 
-def _picture_tracker(cfg: TrackerConfig) -> tuple[AnchorTracker, object, np.ndarray]:
+def _picture_context(cfg: TrackerConfig) -> tuple[Context, PreparedReference, np.ndarray]:
     picture = _noise((512, 512), 3, 3.0)
-    prepared = prepare_reference(Reference("tex", picture), cfg)
-    tracker = AnchorTracker(CAMERA, CAMERA.undistorted_camera_matrix(1.0), [prepared], cfg)
-    return tracker, prepared, picture
+    return context(CAMERA, cfg), prepare_reference(Reference("tex", picture), cfg), picture
 
 
 def _turning_backfill(monkeypatch, cfg: TrackerConfig, at: tuple[int, int], track):
     """Follow the picture back from frame 4 through a turn of 5 degrees (~115 px) a
     frame, its own tracking replaced by ``track(state, j, truth)``; returns the frames
     filled, the homographies, the statuses and the true homographies."""
-    tracker, prepared, picture = _picture_tracker(cfg)
+    ctx, prepared, picture = _picture_context(cfg)
     wall = _wall(picture, at)
     wall_from_ref = np.array([[1.0, 0, at[0]], [0, 1.0, at[1]], [0, 0, 1.0]])
     views = [_view(wall, _turned(5.0 * j)) for j in range(5)]
     frames = deque([v[0] for v in views], maxlen=31)
     truth = [np.linalg.inv(v[1] @ wall_from_ref) for v in views]  # ref_from_undistorted
-    tracker.gaze_history = deque([None] * 5, maxlen=31)
-    tracker.view_motion = deque([np.array([120.0, 0.0])] * 5, maxlen=31)
     calls = []
 
-    def tracked(state, *a):
+    def tracked(ctx, state, *a):
         calls.append(a)
         return track(state, 4 - len(calls), truth)
 
-    monkeypatch.setattr(tracker, "_track", tracked)
-    monkeypatch.setattr(tracker, "_realign", lambda *a: False)
+    monkeypatch.setattr(backward, "track", tracked)
+    monkeypatch.setattr(backward, "realign", lambda *a: False)
     gx, gy = np.meshgrid(np.linspace(10, 500, 10), np.linspace(10, 500, 10))
     ref_xy = np.column_stack([gx.ravel(), gy.ravel()])
     raw = apply(np.linalg.inv(truth[4]), ref_xy).astype(np.float32).reshape(-1, 1, 2)
-    state = _State(h=truth[4], raw=raw, ref=ref_xy)
+    state = RefState(ref_from_undistorted=truth[4], raw=raw, ref=ref_xy)
     hs = np.full((5, 3, 3), np.nan)
     st = np.array([LOST, LOST, LOST, LOST, REGISTERED], np.int8)
-    done = tracker._backfill(prepared, state, 4, frames, hs, st, np.zeros(5, np.int32))
+    chunk = chunk_with(ctx, 5, np.array([120.0, 0.0]), 5)
+    done = backfill(ctx, chunk, prepared, state, 4, frames, hs, st, np.zeros(5, np.int32))
     return done, hs, st, truth
 
 
@@ -167,7 +170,8 @@ def test_tracking_that_holds_and_agrees_with_the_turn_stands(monkeypatch, shift,
 
     def track(state, j, truth):
         move = np.array([[1.0, 0.0, shift], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-        state.h = by_tracking[j] = truth[j] @ move  # the picture ``shift`` px off in the frame
+        # the picture ``shift`` px off in the frame
+        state.ref_from_undistorted = by_tracking[j] = truth[j] @ move
         return cfg.min_tracked
 
     done, hs, st, truth = _turning_backfill(monkeypatch, cfg, (1000, 450), track)
@@ -186,21 +190,21 @@ def test_points_placed_by_the_turn_are_followed_on_from_that_frame():
     on into the frame before runs on the points as placed (held-aside seed-7 crowd
     stopped here with OpenCV's assertion on point counts that did not match)."""
     cfg = TrackerConfig(coast=False)
-    tracker, prepared, picture = _picture_tracker(cfg)
+    ctx, prepared, picture = _picture_context(cfg)
     at = (100, 450)
     wall = _wall(picture, at)
     wall_from_ref = np.array([[1.0, 0, at[0]], [0, 1.0, at[1]], [0, 0, 1.0]])
     views = [_view(wall, _turned(5.0 * j)) for j in range(5)]
     frames = [v[0] for v in views]
     truth = [np.linalg.inv(v[1] @ wall_from_ref) for v in views]
-    tracker.view_motion = deque([np.array([120.0, 0.0])] * 5, maxlen=31)
+    chunk = chunk_with(ctx, 0, np.array([120.0, 0.0]), 5)
     gx, gy = np.meshgrid(np.linspace(10, 500, 10), np.linspace(10, 500, 10))
     ref_xy = np.column_stack([gx.ravel(), gy.ravel()])
     raw = apply(np.linalg.inv(truth[3]), ref_xy).astype(np.float32).reshape(-1, 1, 2)
-    back = _State(h=truth[3], raw=raw, ref=ref_xy, velocity=np.zeros_like(raw), origin=raw.copy(),
-                  origin_gray=frames[3])
-    turned = tracker._turned_back(prepared, back, 2, frames, truth[3], 2, back.saved(), 0, 0.035)
+    back = RefState(ref_from_undistorted=truth[3], raw=raw, ref=ref_xy, velocity=np.zeros_like(raw),
+                    origin=raw.copy(), origin_gray=frames[3])
+    turned = turned_back(ctx, chunk, prepared, back, 2, frames, truth[3], 2, back.saved(), 0, 0.035)
     assert turned is True and back.origin is None and len(back.raw) == len(back.ref) == 70
-    assert _off(back.h, truth[2]) < 0.3
-    count = tracker._track(back, frames[2], frames[1], prepared)
+    assert _off(back.ref_from_undistorted, truth[2]) < 0.3
+    count = track(ctx, back, frames[2], frames[1], prepared)
     assert len(back.raw) == len(back.ref) and count <= len(back.raw)

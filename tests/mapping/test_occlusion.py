@@ -149,3 +149,11 @@ def test_something_smooth_in_front_stays_hidden_through_motion_blur():
                      camera.undistorted_camera_matrix(), np.array([[640.0, 300.0], [660.0, 400.0]]), config,
                      motion=np.array([72.0, 0.0]))
     assert (s < config.threshold).all()
+
+
+def test_reference_pyramid_samples_where_asked():
+    ramp = np.tile(np.arange(256, dtype=np.float32), (64, 1)).astype(np.uint8)
+    pyramid = ReferencePyramid(ramp)
+    xy = np.array([[40.0, 30.0], [101.0, 20.0], [180.5, 33.0]])
+    for scale in (1.0, 2.0, 4.0, 8.0):
+        np.testing.assert_allclose(pyramid.sample(xy, scale), xy[:, 0], atol=0.05)

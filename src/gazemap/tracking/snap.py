@@ -1,0 +1,82 @@
+"""A tracked frame's homography re-estimated against the reference itself, warped in by
+the tracked homography: densely where that holds (:func:`snap_dense`), else by its
+tracked points (:func:`snap_points`).  Anchored on the reference in every frame, not
+only at registrations, so tracking errors do not add up between them."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .align import ecc_pairs
+from .pixels import flattened, match_levels, reduced, ref_coords, work_scale
+from .points import fit_points, flow_from_reference
+from .prepared import PreparedReference
+from .state import Context, RefState
+from .view import Warped, warp_reference
+
+__all__ = ["snap_tracked", "snap_points", "snap_dense"]
+
+
+def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
+    """Align a tracked frame to the reference itself: densely where that holds
+    (:func:`snap_dense`, with ``snap_dense``), else by its tracked points
+    (:func:`snap_points`); both from one view of the reference warped in by the tracked
+    homography, which a failed dense alignment leaves as it was."""
+    assert s.ref_from_undistorted is not None
+    view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
+    if view is not None and not (ctx.cfg.snap_dense and snap_dense(ctx, ref, s, view)):
+        snap_points(ctx, ref, s, gray, view)
+
+
+def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
+                view: Warped) -> None:
+    """Re-estimate a tracked frame's homography from its tracked points aligned to the
+    reference itself, warped into the frame by the tracked homography (one Lucas-Kanade
+    level, both images high-passed so that shading across the picture does not pull
+    the points; the frame fills the warped image around the picture, so that windows
+    at its border compare like with like).  The points themselves are followed on as
+    before.  Anchored on the reference in every frame, not only at registrations:
+    walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
+    the width.  Frames filled in backwards (:func:`backfill`, smeared by motion) are
+    not snapped.  ``view``: the reference warped into the frame by ``s.ref_from_undistorted``
+    (:func:`warp_reference`)."""
+    cfg = ctx.cfg
+    flow = flow_from_reference(ctx, ref, s, gray, levels=0, fill=True,
+                                     highpass=cfg.snap_highpass_px, view=view)
+    if flow is None:
+        return
+    hh, ww = flow.inside.shape
+    in_crop = (flow.start >= 0).all(axis=1) & (flow.start < [ww - 1, hh - 1]).all(axis=1)
+    use = flow.held & in_crop
+    q = np.round(flow.start[use]).astype(int)
+    use[use] = flow.inside[q[:, 1], q[:, 0]] > 0
+    if use.sum() < cfg.min_inliers:
+        return
+    ref_xy = ref_coords(flow.mx, flow.my, flow.start[use])
+    est, _ = fit_points(ctx, ref, flow.end[use] + flow.origin, ref_xy, cfg.min_tracked)
+    if est:
+        s.ref_from_undistorted = est.h
+
+
+def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped) -> bool:
+    """Align the reference densely (ECC) from where tracking put it, both images
+    divided by their blur of ``snap_dense_flatten_px`` (vignetting's shading out), and
+    take the homography of that alignment (the tracked points are followed on as
+    before); False where it fails, ``s.ref_from_undistorted`` then as it was.  ``view`` as for
+    :func:`snap_points`."""
+    (x0, y0), crop, warped, inside, mx, my = view
+    # the frame fills the warped image around the picture, so that the blur divided
+    # out near its outline is the frame's there too
+    filled = np.where(inside > 0, match_levels(warped, crop, inside > 0), crop)
+    scale = work_scale(inside.shape, ctx.cfg.dense_max_px)
+    (filled, crop), small = reduced((filled, crop), inside, scale)
+    sigma = ctx.cfg.snap_dense_flatten_px * scale
+    pairs = ecc_pairs(ctx, flattened(filled, sigma), flattened(crop, sigma), inside, mx, my,
+                            x0, y0, ctx.cfg.snap_dense_iterations, small)
+    if pairs is None:
+        return False
+    est, _ = fit_points(ctx, ref, *pairs, ctx.cfg.min_inliers)
+    if est:
+        s.ref_from_undistorted = est.h
+    return bool(est)

@@ -1,0 +1,172 @@
+"""Where a reference lies in a frame: its outline and region in raw and undistorted
+pixels, the crop around it, the reference warped into that crop (:class:`Warped`), and
+whether a homography can be a view of it at all."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .homography import Estimate, apply, plausible
+from .prepared import PreparedReference
+from .state import Array, Context
+
+__all__ = ["Warped", "outline_raw", "raw_of", "region_box", "region_seen", "disagreement", "crop_box",
+           "box_around", "from_corners", "moved_by", "ref_maps", "warp_reference", "validated"]
+
+
+class Warped(NamedTuple):
+    """The reference warped into a frame (:func:`warp_reference`)."""
+
+    origin: tuple[int, int]
+    """The crop's corner in the frame (x0, y0), raw px."""
+    crop: NDArray[np.uint8]
+    """The frame's crop."""
+    image: NDArray[np.uint8]
+    """The reference warped into the crop."""
+    inside: NDArray[np.uint8]
+    """255 where the crop holds the reference."""
+    mx: NDArray[np.float32]
+    """Reference x of every crop pixel."""
+    my: NDArray[np.float32]
+    """Reference y of every crop pixel."""
+
+
+def outline_raw(ctx: Context, ref: PreparedReference, h: Array) -> Array:
+    return raw_of(ctx, h, ref.outline)
+
+
+def raw_of(ctx: Context, h: Array, ref_xy: Array) -> Array:
+    """Raw frame pixels of reference points ``ref_xy`` (N, 2) where ``h`` places them."""
+    return ctx.camera.raw_from_undistorted(apply(np.linalg.inv(h), ref_xy), ctx.p)
+
+
+def region_box(ctx: Context, ref: PreparedReference, h: Array, pad: float) -> tuple[int, int, int,
+               int] | None:
+    raw = outline_raw(ctx, ref, h)
+    raw = raw[np.isfinite(raw).all(axis=1)]
+    if len(raw) < 3:
+        return None
+    lo, hi = raw.min(axis=0), raw.max(axis=0)
+    margin = (hi - lo) * pad
+    x0, y0 = np.maximum(np.floor(lo - margin), 0).astype(int)
+    x1 = int(min(np.ceil(hi[0] + margin[0]), ctx.camera.width))
+    y1 = int(min(np.ceil(hi[1] + margin[1]), ctx.camera.height))
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    return x0, y0, x1, y1
+
+
+def region_seen(ref: PreparedReference, h: Array) -> Array:
+    """Where ``h`` (``ref_from_undistorted``) puts the corners of the reference's region
+    in the frame (undistorted px)."""
+    return apply(np.linalg.inv(h), ref.region)
+
+
+def disagreement(ctx: Context, ref: PreparedReference, h: Array, other: Array) -> float:
+    """How far apart two homographies put the reference's corners in the frame
+    (undistorted px at 1280)."""
+    return float(np.abs(region_seen(ref, h) - region_seen(ref, other)).max()) / ctx.px
+
+
+def crop_box(ctx: Context, pts: NDArray[np.floating], margin: float) -> tuple[int, int, int, int]:
+    """Bounding box of points plus ``margin`` (and the flow's reach), in the frame."""
+    reach = margin * 2 ** ctx.cfg.lk_levels / 2
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
+    x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+    x1 = min(ctx.camera.width, int(np.ceil(hi[0])) + 1)
+    y1 = min(ctx.camera.height, int(np.ceil(hi[1])) + 1)
+    return x0, y0, x1, y1
+
+
+def box_around(xy: Array, half: float, width: int, height: int) -> tuple[int, int, int, int] | None:
+    """The box of ``half`` px each side of ``xy`` within a width x height frame
+    (x0, y0, x1, y1), or None where less than 32 px of it is left either way."""
+    x0, y0 = int(max(0, xy[0] - half)), int(max(0, xy[1] - half))
+    x1, y1 = int(min(width, xy[0] + half)), int(min(height, xy[1] + half))
+    return None if x1 - x0 < 32 or y1 - y0 < 32 else (x0, y0, x1, y1)
+
+
+def from_corners(src: Array, dst: Array) -> Array:
+    """The homography taking four points ``src`` to ``dst``, normalized."""
+    h = cv2.getPerspectiveTransform(np.asarray(src, np.float32), np.asarray(dst, np.float32))
+    return h / h[2, 2]
+
+
+def moved_by(ctx: Context, ref: PreparedReference, h: Array, affine: Array) -> Array | None:
+    """``ref_from_undistorted`` of the reference moved in the raw frame by the 2 x 3
+    ``affine`` map; None where its outline leaves the lens's reach."""
+    raw = outline_raw(ctx, ref, h)
+    moved = raw @ affine[:, :2].T + affine[:, 2]
+    und = ctx.camera.undistorted_from_raw(moved, ctx.p)
+    ok = np.isfinite(und).all(axis=1)
+    if ok.sum() < 4:
+        return None
+    out, _ = cv2.findHomography(und[ok], ref.outline[ok], 0)
+    return None if out is None else out / out[2, 2]
+
+
+def ref_maps(ctx: Context, h: Array, x0: int, y0: int, x1: int, y1: int) -> tuple[NDArray[np.float32],
+             NDArray[np.float32]]:
+    """Reference pixel of every raw pixel of a crop, from a coarse grid (smooth) whose
+    nodes sit on every ``lattice.step``-th pixel from the crop's corner."""
+    step = ctx.lattice.step
+    nx, ny = -(-(x1 + step - x0) // step), -(-(y1 + step - y0) // step)
+    ref = apply(h, ctx.lattice.grid(x0, y0, nx, ny).reshape(-1, 2))
+    ref = np.nan_to_num(ref, nan=-1e4).reshape(ny, nx, 2).astype(np.float32)
+    # the coarse grid's nodes sit at crop pixels 0, step, 2*step...; sample it there
+    fx = (np.arange(x1 - x0, dtype=np.float32) / step)
+    fy = (np.arange(y1 - y0, dtype=np.float32) / step)
+    mxg, myg = np.meshgrid(fx, fy)
+    mx = cv2.remap(ref[..., 0], mxg, myg, cv2.INTER_LINEAR)
+    my = cv2.remap(ref[..., 1], mxg, myg, cv2.INTER_LINEAR)
+    return mx, my
+
+
+def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> Warped | None:
+    """The reference warped into the frame by ``h``, over the crop of ``gray`` around
+    its outline: the crop's origin (x0, y0), the crop, the warped image, the mask of
+    where it holds the reference, and the reference coordinates of every crop pixel
+    (None where too little of it is in view)."""
+    raw = outline_raw(ctx, ref, h)
+    ok = np.isfinite(raw).all(axis=1)
+    if ok.sum() < 3:
+        return None
+    x0, y0, x1, y1 = crop_box(ctx, raw[ok], margin=0.0)
+    if x1 - x0 < 24 or y1 - y0 < 24:
+        return None
+    mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
+    step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
+    level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
+                        len(ref.pyramid) - 1))
+    f = 2.0**level  # pyrDown keeps every other pixel: level pixel i is pixel i * f
+    warped = cv2.remap(ref.pyramid[level], (mx / f).astype(np.float32), (my / f).astype(np.float32),
+                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    w, hh = ref.reference.size
+    inside = ((mx > 1) & (mx < w - 2) & (my > 1) & (my < hh - 2)).astype(np.uint8) * 255
+    if ref.reference.mask is not None:  # a keyframe's plane: only its own region
+        outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
+        inside[outside] = 0
+    inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
+    if np.count_nonzero(inside) < 400:
+        return None
+    return Warped((x0, y0), gray[y0:y1, x0:x1], warped, inside, mx, my)
+
+
+def validated(ctx: Context, est: Estimate, ref: PreparedReference, seen: Array | None = None) -> Estimate:
+    """``est``, or a failed estimate saying why its outline cannot be a view of the
+    reference; ``seen``: the reference points it rests on (see :func:`plausible`)."""
+    assert est.h is not None
+    try:
+        frame_from_ref = np.linalg.inv(est.h)
+    except np.linalg.LinAlgError:
+        return Estimate(None, est.inliers, est.matches, "singular")
+    why = plausible(frame_from_ref, ref.reference.size, ctx.camera.width * ctx.p[0, 0]
+                    / ctx.camera.camera_matrix[0, 0], ctx.cfg.min_scale, ctx.cfg.max_anisotropy,
+                    ref.region, seen)
+    return Estimate(None, est.inliers, est.matches, why) if why else est

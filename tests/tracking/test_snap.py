@@ -1,0 +1,108 @@
+"""A tracked frame's homography re-estimated against the reference itself
+(gazemap.tracking.snap): by its tracked points, densely, and on a bounded image where the
+picture fills the view."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from gazemap.tracking import snap
+from gazemap.tracking.anchor import step_frame
+from gazemap.tracking.config import TrackerConfig
+from gazemap.tracking.homography import apply
+from gazemap.tracking.points import seed_points
+from gazemap.tracking.search import FrameFeatures
+from gazemap.tracking.snap import snap_dense, snap_points
+from gazemap.tracking.state import TRACKED, RefState
+from gazemap.tracking.view import warp_reference
+
+from .scenes import (
+    FOLLOWED_FRAME_FROM_REF,
+    drifted_view,
+    followed_chunk,
+    noise_texture,
+    off_px,
+    render,
+    smooth_texture,
+    texture_context,
+)
+
+
+@pytest.mark.parametrize(("texture", "bound"), [(smooth_texture, 0.15), (noise_texture, 0.01)])
+def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
+    """A tracked frame whose points have drifted gets its homography from those points
+    aligned to the reference itself: from 0.55 frame px off to within 0.08-0.12 (smooth
+    picture) and 0.005 (textured); without the high-pass 0.31 and 0.017."""
+    ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture)
+    before = off_px(state, frame_from_ref)
+    snap_points(ctx, prepared, state, gray, warp_reference(ctx, prepared, state.ref_from_undistorted, gray))
+    assert before > 0.4 and off_px(state, frame_from_ref) < bound  # frame px
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)  # followed on as they were
+
+
+@pytest.mark.parametrize("noise_seed", [1, 2, 3])
+@pytest.mark.parametrize(("texture", "bound"), [(smooth_texture, 0.09), (noise_texture, 0.06)])
+def test_tracked_homography_is_aligned_densely(texture, bound, noise_seed):
+    """The same frame aligned densely from the tracked homography, the vignetting's
+    shading divided out: the smooth picture 0.06-0.07 frame px off where its corners leave
+    0.08-0.12 (and 0.23-0.26 without dividing the shading out); the textured one 0.01-0.04,
+    where its many corners do better (0.005). The tracked points are followed on as they
+    were."""
+    ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture, noise_seed)
+    assert snap_dense(ctx, prepared, state, warp_reference(ctx, prepared, state.ref_from_undistorted, gray))
+    assert off_px(state, frame_from_ref) < bound
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
+
+
+@pytest.mark.parametrize("texture", [smooth_texture, noise_texture])
+def test_dense_alignment_of_a_picture_filling_the_view_works_on_a_bounded_image(texture, monkeypatch):
+    """A picture 620 px wide in view (385k crop pixels) is aligned on the crop reduced to
+    ``dense_max_px`` (131k), and lands within 0.1 % of its width; ECC never sees more."""
+    seen: list[int] = []
+    ecc = cv2.findTransformECC
+
+    def counted(template, image, *args):
+        seen.append(template.size)
+        return ecc(template, image, *args)
+
+    monkeypatch.setattr(cv2, "findTransformECC", counted)
+    ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture, 1, scale=1.2)
+    view = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
+    assert view.crop.size > 2.5 * ctx.cfg.dense_max_px
+    assert snap_dense(ctx, prepared, state, view)
+    assert seen and max(seen) <= ctx.cfg.dense_max_px
+    assert off_px(state, frame_from_ref) < 0.001 * 512 * 1.2  # frame px
+    np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
+
+
+def test_dense_alignment_of_a_tracked_frame_fails_where_someone_is_in_front():
+    """Where a third of the picture is hidden the warped reference does not correlate
+    with the frame well enough: the tracked homography is left for the corner snap."""
+    ctx, prepared, frame_from_ref, gray, _, state = drifted_view(smooth_texture)
+    hidden = gray.copy()
+    corners = apply(frame_from_ref, np.array([[0.0, 0.0], [511.0, 511.0]]))
+    (x0, y0), (x1, y1) = corners.astype(int)
+    hidden[y0:y1, x0:x0 + (x1 - x0) // 3] = noise_texture(720)[y0:y1, x0:x0 + (x1 - x0) // 3]
+    h = state.ref_from_undistorted.copy()
+    assert not snap_dense(ctx, prepared, state, warp_reference(ctx, prepared, h, hidden))
+    np.testing.assert_array_equal(state.ref_from_undistorted, h)
+
+
+@pytest.mark.parametrize(("snapping", "dense", "dense_works", "calls"), [
+    (True, True, True, ["dense"]), (True, True, False, ["dense", "corners"]),
+    (True, False, True, ["corners"]), (False, True, True, [])])
+def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snapping, dense, dense_works, calls):
+    """A tracked frame is aligned densely, or by its corners where that fails or is off."""
+    ctx, prepared = texture_context(TrackerConfig(snap=snapping, snap_dense=dense))
+    gray = render(noise_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
+    snapped: list[str] = []
+    monkeypatch.setattr(snap, "snap_points", lambda *a: snapped.append("corners"))
+    monkeypatch.setattr(snap, "snap_dense", lambda *a: snapped.append("dense") or dense_works)
+    state = RefState(ref_from_undistorted=np.linalg.inv(FOLLOWED_FRAME_FROM_REF))
+    seed_points(ctx, prepared, state, gray)
+    state.origin, state.origin_gray = state.raw.copy(), gray
+    status, _ = step_frame(ctx, followed_chunk(ctx, gray), prepared, state, gray, gray,
+                           FrameFeatures(ctx, gray, None))
+    assert status == TRACKED and snapped == calls
