@@ -27,7 +27,7 @@ import psutil
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine  # noqa: E402
+from bench_mapping import machine  # noqa: E402
 
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
 
@@ -124,7 +124,7 @@ def main() -> None:
         memory.append((seconds_long, _peak_workers(cmd)[1]))
 
     print(f"{args.recordings} calm recordings of {args.seconds:g} s at 1280x720 ({frames} frames), "
-          f"{args.workers} workers; {_machine()}, {date.today()}\n")
+          f"{args.workers} workers; {machine()}, {date.today()}\n")
     print("| run | wall s | frames/s |\n|---|---|---|")
     for label, s in rows:
         print(f"| {label} | {s:.1f} | {frames / s:.1f} |")

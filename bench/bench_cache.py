@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine, _recording  # noqa: E402
+from bench_mapping import machine, recording  # noqa: E402
 
 from gazemap import open_recording  # noqa: E402
 from gazemap.mapping import AOI, map_keyframe, map_recording, write_result  # noqa: E402
@@ -40,7 +40,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     args = ap.parse_args()
-    path = _recording(args.out, args.scene, args.seed)
+    path = recording(args.out, args.scene, args.seed)
     rec = open_recording(path)
     refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
     w, h = refs[0].size
@@ -72,7 +72,7 @@ def main() -> None:
             secs, run = _timed(job, outs / f"o{k}")
             rows.append((what, secs, run.get("reference_chunks_from_cache", 0), base))
             print(json.dumps(rows[-1]), file=sys.stderr)
-    print(f"Machine: {_machine()}; scene {args.scene}, {rec.frame_count} frames, "
+    print(f"Machine: {machine()}; scene {args.scene}, {rec.frame_count} frames, "
           f"{len(refs) - 1} references ({len(refs)} with one more), {len(kf['aois'])} keyframe ROIs\n")
     print("| run | seconds | chunk x reference results from the cache | "
           "speed-up over the same work uncached |")

@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine  # noqa: E402
+from bench_mapping import machine  # noqa: E402
 
 import gazemap.ui.proxy as proxy  # noqa: E402
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
@@ -107,7 +107,7 @@ def main() -> None:
             # the original's row: no copy is made (every group of pictures counts as short)
             proxy.NEEDED_ABOVE = 10**9 if source == "original" else 2 * proxy.GOP
             rows += _measure(clip, source, args)
-    print(f"{_machine()}, {date.today()}\n")
+    print(f"{machine()}, {date.today()}\n")
     print("| clip | size | frames from | request | median ms | p95 ms |\n|---|---|---|---|---|---|")
     for clip, size, source, label, med, p95 in rows:
         print(f"| {clip} | {size} | {source} | {label} | {med:.1f} | {p95:.1f} |")

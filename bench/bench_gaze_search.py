@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine, _recording, _score  # noqa: E402
+from bench_mapping import machine, recording, score  # noqa: E402
 
 from gazemap import open_recording  # noqa: E402
 from gazemap.mapping import jobs, map_recording  # noqa: E402
@@ -32,12 +32,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     args = ap.parse_args()
-    print(f"# the search around the gaze; {_machine()}; {date.today()}\n")
+    print(f"# the search around the gaze; {machine()}; {date.today()}\n")
     print("| scene | gaze hint | F1 | located | median err % | p95 err % | false visible | mapping s |")
     print("|---|---|---|---|---|---|---|---|")
     with_hint = jobs.Job._gaze_at
     for scene in args.scenes:
-        path = _recording(args.out, scene, args.seed)
+        path = recording(args.out, scene, args.seed)
         refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
         for hint in (True, False):
             jobs.Job._gaze_at = with_hint if hint else (lambda self, index: None)  # type: ignore[method-assign]
@@ -47,7 +47,7 @@ def main() -> None:
                 seconds = time.perf_counter() - t
             finally:
                 jobs.Job._gaze_at = with_hint  # type: ignore[method-assign]
-            s = _score(path, result, refs)
+            s = score(path, result, refs)
             print(f"| {scene} | {'yes' if hint else 'no'} | {s['f1']:.4f} | {s['located']:.3f} | "
                   f"{s['median_err_pct']:.4f} | {s['p95_err_pct']:.3f} | {s['false_visible']:.4f} | "
                   f"{seconds:.1f} |", flush=True)

@@ -51,7 +51,7 @@ KEYS = ("f1", "located", "median_err_pct", "p95_err_pct", "false_visible", "drif
         "drift_per_reference")
 
 
-def _machine() -> str:
+def machine() -> str:
     cpu = platform.processor() or "cpu"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -63,14 +63,14 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, OpenCV {cv2.__version__}"
 
 
-def _recording(out: Path, scene: str, seed: int) -> Path:
+def recording(out: Path, scene: str, seed: int) -> Path:
     path = out / scene
     if not (path / "truth" / "gaze.csv").is_file():
         synthesize(path, SynthOptions(scene=scene, seed=seed))
     return path
 
 
-def _score(path: Path, result, refs) -> dict:
+def score(path: Path, result, refs) -> dict:
     return score_mapping(path, result.gaze, result.per_reference, {r.name: r.size[0] for r in refs})
 
 
@@ -89,14 +89,14 @@ METHODS = {
 def accuracy(scenes: list[str], out: Path, seed: int, naive: bool, floor: bool = False) -> list[dict]:
     rows = []
     for scene in scenes:
-        path = _recording(out, scene, seed)
+        path = recording(out, scene, seed)
         rec = open_recording(path)
         refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
         methods = ["gazemap"] + ["naive SIFT"] * naive + ["true homographies"] * floor
         for method in methods:
             result = METHODS[method](path, rec, refs)
             rows.append({"scene": scene, "method": method, "refs": len(refs),
-                         "fps": result.run["frames_per_second"], **_score(path, result, refs)})
+                         "fps": result.run["frames_per_second"], **score(path, result, refs)})
         print(json.dumps(rows[-len(methods):], default=float), file=sys.stderr)
     return rows
 
@@ -105,7 +105,7 @@ def keyframe_accuracy(scenes: list[str], out: Path, seed: int, chain: bool) -> l
     """Keyframe mode: gazemap's default method and the thesis's chain, same keyframe and ROIs."""
     rows = []
     for scene in scenes:
-        path = _recording(out, scene, seed)
+        path = recording(out, scene, seed)
         rec = open_recording(path)
         kf = json.loads((path / "truth" / "keyframe_aois.json").read_text())
         aspect = {}
@@ -150,7 +150,7 @@ with tempfile.TemporaryDirectory() as tmp:
 
 def _speed_clip(out: Path, seed: int) -> tuple[Path, Path]:
     """The calm clip and the reference of its first dwell."""
-    path = _recording(out, "calm", seed)
+    path = recording(out, "calm", seed)
     first = json.loads((path / "truth" / "scene.json").read_text())["dwells"][0]["target"]
     return path, path / "references" / f"{first}.png"
 
@@ -227,14 +227,14 @@ def main() -> None:
                     help="also time the whole job by this tree and by the gazemap in SRC, in turn")
     args = ap.parse_args()
     if args.speed_only:
-        print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
+        print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {machine()}\n")
         _print_speed(args)
         return
     rows = [] if args.keyframe_only else accuracy(args.scenes, args.out, args.seed, not args.no_naive,
                                                    args.floor)
     kf_rows = [] if args.no_keyframe else keyframe_accuracy(args.scenes, args.out, args.seed,
                                                             not args.no_chain)
-    print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {_machine()}\n")
+    print(f"gazemap {__version__}, {time.strftime('%Y-%m-%d')}, {machine()}\n")
     if rows:
         print("Reference mode (every painting a reference):\n")
         _table(rows, "refs")

@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine  # noqa: E402
+from bench_mapping import machine  # noqa: E402
 from naive import naive_map  # noqa: E402
 
 import gazemap  # noqa: E402
@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", choices=("keyframe", "reference"),
                     default=["keyframe", "reference"])
     args = ap.parse_args()
-    print(f"# real recordings; gazemap from {Path(gazemap.__file__).parent}; {_machine()}; {date.today()}\n")
+    print(f"# real recordings; gazemap from {Path(gazemap.__file__).parent}; {machine()}; {date.today()}\n")
     print("| recording | reference | frames | size | s (median) | frames/s | naive frames/s | ratio | "
           "gazemap vs naive (median / p95) | statuses |")
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine, _recording  # noqa: E402
+from bench_mapping import machine, recording  # noqa: E402
 
 from gazemap import open_recording  # noqa: E402
 from gazemap.mapping import MapConfig, map_recording  # noqa: E402
@@ -36,13 +36,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     ap.add_argument("--turns", type=int, default=2)
     args = ap.parse_args()
-    path = _recording(args.out, args.scene, args.seed)
+    path = recording(args.out, args.scene, args.seed)
     rec = open_recording(path)
     refs = [load_reference(p) for p in sorted((path / "references").glob("*.png"))]
     base = MapConfig()
     configs = {on: dataclasses.replace(base, tracker=dataclasses.replace(base.tracker, whole_search=on))
                for on in (True, False)}
-    print(f"# {args.scene} (seed {args.seed}), {rec.frame_count} frames; {_machine()}; {date.today()}\n")
+    print(f"# {args.scene} (seed {args.seed}), {rec.frame_count} frames; {machine()}; {date.today()}\n")
     print("| references | with whole-picture search, s | without, s | frames/s with | search's share |")
     print("|---|---|---|---|---|")
     for n in range(1, len(refs) + 1):

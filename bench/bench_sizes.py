@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_mapping import _machine  # noqa: E402
+from bench_mapping import machine  # noqa: E402
 
 from gazemap.synth import SynthOptions, synthesize  # noqa: E402
 
@@ -82,7 +82,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench_out") / "sizes")
     ap.add_argument("--no-naive", action="store_true")
     args = ap.parse_args()
-    print(f"# synthetic clips at device sizes; {_machine()}; {date.today()}; seed {args.seed}, "
+    print(f"# synthetic clips at device sizes; {machine()}; {date.today()}; seed {args.seed}, "
           f"{args.seconds:g} s\n")
     print("| clip | size | gazemap frames/s | naive frames/s | ratio | gazemap F1 / located / median / p95 % "
           "| naive F1 / located / median / p95 % |")

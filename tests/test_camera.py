@@ -6,8 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazemap.camera import THESIS_CAMERA, CameraModel, RawLattice, _solve_monotone, load_camera
+from gazemap.camera import THESIS_CAMERA, CameraModel, load_camera
 from gazemap.errors import FormatError, MissingFileError
+from gazemap.lattice import RawLattice
+from gazemap.lens import solve_monotone
 
 NEON = CameraModel("pinhole", 1600, 1200,
                    [[889.715, 0, 817.061], [0, 889.471, 612.895], [0, 0, 1]],
@@ -109,7 +111,7 @@ def test_fisheye_angles_from_the_table_are_the_safeguarded_solve(coeffs):
     theta_max = cam._fisheye_theta_max()
     end = cam._theta_d(np.array([theta_max]))[0][0]
     theta_d = np.concatenate([np.linspace(0.0, 1.2 * end, 20001), [end, end + 1e-6, np.nan]])
-    solved = _solve_monotone(cam._theta_d, theta_d, theta_max)
+    solved = solve_monotone(cam._theta_d, theta_d, theta_max)
     ours = cam._fisheye_theta(theta_d)
     assert np.array_equal(np.isnan(ours), np.isnan(solved))
     assert np.isnan(ours[-2:]).all() and np.isfinite(ours[theta_d <= end]).all()

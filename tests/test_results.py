@@ -22,7 +22,7 @@ from gazemap.analysis import (
     read_annotations,
     visits,
 )
-from gazemap.analysis.evaluate import _table_row
+from gazemap.analysis.evaluate import table_row
 from gazemap.camera import THESIS_CAMERA, CameraModel
 from gazemap.cli import main as cli
 from gazemap.export import JOURNAL_COLUMNS, eyetrace_tables, result_tables, write_eyetrace, write_tables
@@ -36,7 +36,7 @@ from gazemap.viz import (
     write_reference_video,
     write_scene_video,
 )
-from gazemap.viz.heatmap import _number
+from gazemap.viz.heatmap import draw_number
 from gazemap.viz.video import AOI_COLOUR, STATUS_COLOURS, project_to_raw
 
 
@@ -166,7 +166,7 @@ def test_evaluation_table_on_a_hand_made_annotation(tmp_path):
 
 
 def test_evaluation_reproduces_the_thesis_figures():
-    row = _table_row("all", 436, 411, 376, 7780)
+    row = table_row("all", 436, 411, 376, 7780)
     assert round(100 * row["precision"], 2) == 51.48
     assert round(100 * row["recall"], 2) == 53.69
     assert round(100 * row["true_negative_rate"], 2) == 94.98
@@ -340,7 +340,7 @@ def test_scanpath_numbers_of_fixations_close_together_do_not_overlap():
     img = np.full((200, 300, 3), 128, np.uint8)
     placed: list[tuple[int, int, int, int]] = []
     for _ in range(3):
-        _number(img, "12", (150, 100), 10, 0.5, placed)
+        draw_number(img, "12", (150, 100), 10, 0.5, placed)
     for i, a in enumerate(placed):
         for b in placed[i + 1:]:
             assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3])

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,8 +34,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FormatError, MissingFileError
+from .lens import fisheye_radius, fisheye_theta_max, fisheye_theta_table, radial_reach, solve_monotone
 
-__all__ = ["CameraModel", "RawLattice", "THESIS_CAMERA", "load_camera"]
+__all__ = ["CameraModel", "THESIS_CAMERA", "load_camera"]
 
 Model = Literal["fisheye", "pinhole", "none"]
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
@@ -247,7 +247,7 @@ class CameraModel:
         return np.column_stack([u, v])
 
     def _theta_d(self, theta: Array) -> tuple[Array, Array]:
-        return _fisheye_radius(theta, self.dist_coeffs)
+        return fisheye_radius(theta, self.dist_coeffs)
 
     def _fisheye_project(self, rays: Array) -> Array:
         rxy = np.hypot(rays[:, 0], rays[:, 1])
@@ -260,7 +260,7 @@ class CameraModel:
 
     def _fisheye_theta_max(self) -> float:
         """Largest theta up to which theta_d(theta) rises (the lens model's valid range)."""
-        return _theta_max(tuple(self.dist_coeffs.tolist()))
+        return fisheye_theta_max(tuple(self.dist_coeffs.tolist()))
 
     def _fisheye_theta(self, theta_d: Array) -> Array:
         """The angle theta of each distorted radius ``theta_d`` (NaN beyond the model's
@@ -268,7 +268,7 @@ class CameraModel:
         to rounding; where they do not settle (beyond the range, or next to its end, where
         theta_d stops rising) the safeguarded solve.  A quarter to a third of that solve's
         cost on the few hundred points that tracking undistorts at a time."""
-        table_d, table = _theta_table(tuple(self.dist_coeffs.tolist()))
+        table_d, table = fisheye_theta_table(tuple(self.dist_coeffs.tolist()))
         x = np.interp(theta_d, table_d, table)
         with np.errstate(divide="ignore", invalid="ignore"):
             for _ in range(2):
@@ -277,7 +277,7 @@ class CameraModel:
         f, _ = self._theta_d(x)
         unsettled = ~(np.abs(f - theta_d) <= 1e-12)  # NaN too
         if unsettled.any():
-            x[unsettled] = _solve_monotone(self._theta_d, theta_d[unsettled], float(table[-1]))
+            x[unsettled] = solve_monotone(self._theta_d, theta_d[unsettled], float(table[-1]))
         return x
 
     def _fisheye_rays(self, pts: Array) -> Array:
@@ -345,7 +345,7 @@ class CameraModel:
 
     def _pinhole_r_max(self) -> float:
         """Undistorted radius where the radial distortion stops rising (model's range)."""
-        return _r_max(tuple(self.dist_coeffs[:8].tolist()))
+        return radial_reach(tuple(self.dist_coeffs[:8].tolist()))
 
     def _solve_step(self, xy: Array, target: Array, eps: float = 1e-7) -> Array:
         f0 = self._pinhole_distort(xy) - target
@@ -356,111 +356,6 @@ class CameraModel:
             dx = (fy[:, 1] * f0[:, 0] - fy[:, 0] * f0[:, 1]) / det
             dy = (-fx[:, 1] * f0[:, 0] + fx[:, 0] * f0[:, 1]) / det
         return np.nan_to_num(np.column_stack([dx, dy]))
-
-
-@lru_cache(maxsize=64)
-def _r_max(coeffs: tuple[float, ...]) -> float:
-    d = np.zeros(8)
-    d[: len(coeffs)] = coeffs
-    k1, k2, _, _, k3, k4, k5, k6 = d
-    r = np.linspace(0.0, 20.0, 40001)
-    r2 = r * r
-    rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    falling = np.nonzero(np.diff(rd) <= 0)[0]
-    return float(r[falling[0]]) if falling.size else float("inf")
-
-
-def _fisheye_radius(theta: Array, coeffs: Any) -> tuple[Array, Array]:
-    """The fisheye model's distorted radius theta_d of each angle ``theta`` and its
-    derivative, with coefficients ``coeffs`` (k1..k4)."""
-    k1, k2, k3, k4 = coeffs
-    t2 = theta * theta
-    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
-    dpoly = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-    return theta * poly, dpoly
-
-
-@lru_cache(maxsize=64)
-def _theta_max(coeffs: tuple[float, ...]) -> float:
-    theta = np.linspace(0.0, np.pi, 20001)
-    _, dpoly = _fisheye_radius(theta, coeffs)
-    bad = np.nonzero(dpoly <= 0)[0]
-    return float(theta[bad[0] - 1]) if bad.size else float(np.pi)
-
-
-@lru_cache(maxsize=64)
-def _theta_table(coeffs: tuple[float, ...]) -> tuple[Array, Array]:
-    """theta_d(theta) of the fisheye model on 2049 angles over its range (rising)."""
-    theta = np.linspace(0.0, _theta_max(coeffs), 2049)
-    return _fisheye_radius(theta, coeffs)[0], theta
-
-
-def _solve_monotone(func: Any, target: Array, upper: float) -> Array:
-    """Solve ``func(x)[0] == target`` for x in [0, upper] where func rises monotonically.
-
-    Safeguarded Newton: a bracket is kept and bisection used when a step leaves it.
-    Targets beyond ``func(upper)`` give NaN.
-    """
-    lo = np.zeros_like(target)
-    hi = np.full_like(target, upper)
-    x = np.minimum(target, upper)
-    for _ in range(60):
-        f, df = func(x)
-        err = f - target
-        lo = np.where(err < 0, x, lo)
-        hi = np.where(err > 0, x, hi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = x - err / df
-        inside = (newton > lo) & (newton < hi)
-        x_new = np.where(inside, newton, 0.5 * (lo + hi))
-        if np.all(np.abs(x_new - x) < 1e-15):
-            x = x_new
-            break
-        x = x_new
-    fmax, _ = func(np.array([upper]))
-    return np.where(target <= fmax[0] + 1e-12, x, np.nan)
-
-
-class RawLattice:
-    """Undistorted pixels (the view of camera matrix ``p``) of raw pixels on lattices of
-    every ``step``-th pixel, undistorted once per tile of ``tile`` x ``tile`` nodes and
-    kept.  Dense maps of frame crops, taken again and again around the same places, read
-    their coarse grids here instead of undistorting them afresh (with a pinhole model's
-    eight coefficients that was two fifths of a keyframe job's time).  Each node holds
-    what :meth:`CameraModel.undistorted_from_raw` gives for it.  It holds at most
-    ``step**2`` lattices over the frame (34 MB at 1600x1200 with step 8).  Threads may
-    share one (a tile that two miss at once is computed twice, alike)."""
-
-    def __init__(self, camera: CameraModel, p: Array, step: int = 8, tile: int = 16):
-        self.camera, self.p, self.step, self.tile = camera, p, step, tile
-        self._tiles: dict[tuple[int, int, int, int], Array] = {}
-
-    def grid(self, x0: int, y0: int, nx: int, ny: int) -> Array:
-        """Undistorted pixels, shape (ny, nx, 2), of the raw pixels
-        (x0 + step * i, y0 + step * j), i < nx, j < ny (any integers x0, y0)."""
-        s, t = self.step, self.tile
-        i0, ox = divmod(x0, s)
-        j0, oy = divmod(y0, s)
-        out = np.empty((ny, nx, 2))
-        for tj in range(j0 // t, (j0 + ny - 1) // t + 1):
-            c, d = max(tj * t, j0), min(tj * t + t, j0 + ny)
-            for ti in range(i0 // t, (i0 + nx - 1) // t + 1):
-                a, b = max(ti * t, i0), min(ti * t + t, i0 + nx)
-                block = self._tile(ox, oy, ti, tj)
-                out[c - j0:d - j0, a - i0:b - i0] = block[c - tj * t:d - tj * t, a - ti * t:b - ti * t]
-        return out
-
-    def _tile(self, ox: int, oy: int, ti: int, tj: int) -> Array:
-        key = (ox, oy, ti, tj)
-        block = self._tiles.get(key)
-        if block is None:
-            s, t = self.step, self.tile
-            xx, yy = np.meshgrid(ox + s * np.arange(ti * t, ti * t + t, dtype=np.float64),
-                                 oy + s * np.arange(tj * t, tj * t + t, dtype=np.float64))
-            pts = np.column_stack([xx.ravel(), yy.ravel()])
-            block = self.camera.undistorted_from_raw(pts, self.p).reshape(t, t, 2)
-            self._tiles[key] = block
-        return block
 
 
 THESIS_CAMERA = CameraModel(

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ConfigError, FormatError, MissingFileError
+from .geometry import box_corners, image_corners
 from .recording import Recording
-from .tracking.homography import box_corners, image_corners
 from .video import VideoReader
 
 __all__ = ["Reference", "load_reference", "keyframe_reference"]

@@ -9,10 +9,11 @@ import pytest
 
 from gazemap.analysis import aoi_metrics
 from gazemap.errors import FormatError
+from gazemap.geometry import apply, inverse
 from gazemap.mapping.aoi import AOI, assign, hit_table, load_aois, whole_image_aoi
-from gazemap.mapping.timeline import _near, located_positions
+from gazemap.mapping.timeline import located_positions, near_reference
 from gazemap.references import Reference
-from gazemap.tracking.homography import apply, estimate, inverse, plausible
+from gazemap.tracking.homography import estimate, plausible
 
 
 def test_whole_image_aoi_is_pixel_centre_normalization():
@@ -206,8 +207,8 @@ def test_positions_far_outside_the_reference_are_not_near_it():
     # a position at x = 530 lies beyond a 100 px wide reference grown by three widths
     # (-300 .. 400), within a 150 px wide one (-450 .. 600)
     nodes = np.array([[[100.0, 50.0], [110.0, 50.0], [120.0, 50.0], [530.0, 50.0]]])
-    assert not _near(nodes, (100, 100), 3.0)[0]
-    assert _near(nodes, (150, 100), 3.0)[0]
+    assert not near_reference(nodes, (100, 100), 3.0)[0]
+    assert near_reference(nodes, (150, 100), 3.0)[0]
 
 
 # a 100 x 100 picture that grows and sweeps across the frame at 150 px per frame: each of

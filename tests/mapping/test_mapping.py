@@ -12,6 +12,7 @@ import pytest
 
 from gazemap import open_recording
 from gazemap.errors import CancelledError, ConfigError, MissingFileError
+from gazemap.geometry import apply
 from gazemap.mapping import (
     AOI,
     keyframe_planes,
@@ -24,7 +25,6 @@ from gazemap.mapping import (
 from gazemap.mapping.keyframe import keyframe_aois
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
-from gazemap.tracking.homography import apply
 
 GAZE_COLUMNS = ["timestamp", "frame", "status", "aoi", "aoi_x", "aoi_y", "reference", "ref_x",
                 "ref_y", "confidence"]
@@ -222,10 +222,10 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
     planes = res.planes[name]
     assert len(planes) == len(hom) * len(key["aois"])
     # the scene video draws each ROI with its own plane's homographies
-    from gazemap.viz.video import _aoi_homographies, _homographies
+    from gazemap.viz.video import aoi_homographies_by_frame, homographies_by_frame
 
     hcols = [f"h{i}{j}" for i in range(3) for j in range(3)]
-    for a, (nums, hs) in _aoi_homographies(res, _homographies(res)):
+    for a, (nums, hs) in aoi_homographies_by_frame(res, homographies_by_frame(res)):
         rows = planes[planes["plane"] == a.name]
         np.testing.assert_array_equal(nums, rows["frame"])
         np.testing.assert_array_equal(hs.reshape(-1, 9), rows[hcols].to_numpy())

@@ -9,11 +9,11 @@ import pytest
 
 from gazemap.camera import load_camera
 from gazemap.errors import ConfigError
+from gazemap.geometry import apply
 from gazemap.synth import SynthOptions, scene_names, synthesize
 from gazemap.synth.motion import Trajectory
 from gazemap.synth.scenes import build_scene
 from gazemap.synth.score import score_mapping, true_homographies
-from gazemap.tracking.homography import apply
 from gazemap.video import VideoReader, probe
 
 

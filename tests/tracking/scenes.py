@@ -9,10 +9,11 @@ from collections import deque
 import cv2
 import numpy as np
 
-from gazemap.camera import CameraModel, RawLattice
+from gazemap.camera import CameraModel
+from gazemap.geometry import apply
+from gazemap.lattice import RawLattice
 from gazemap.references import Reference
 from gazemap.tracking.config import TrackerConfig
-from gazemap.tracking.homography import apply
 from gazemap.tracking.points import seed_confirmed
 from gazemap.tracking.prepared import PreparedReference, prepare_reference
 from gazemap.tracking.state import LOST, REGISTERED, TRACKED, ChunkState, Context, RefState

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
+from gazemap.geometry import apply
 from gazemap.references import Reference
 from gazemap.tracking import align, anchor
 from gazemap.tracking.anchor import AnchorTracker, step_frame
 from gazemap.tracking.config import TrackerConfig
-from gazemap.tracking.homography import Estimate, apply
+from gazemap.tracking.homography import Estimate
 from gazemap.tracking.points import seed_points
 from gazemap.tracking.prepared import prepare_reference
 from gazemap.tracking.search import FrameFeatures

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
+from gazemap.geometry import apply
 from gazemap.references import Reference
 from gazemap.tracking import align, anchor, search
 from gazemap.tracking.anchor import AnchorTracker
 from gazemap.tracking.config import TrackerConfig
-from gazemap.tracking.homography import Estimate, apply
+from gazemap.tracking.homography import Estimate
 from gazemap.tracking.prepared import prepare_reference
 from gazemap.tracking.search import FrameFeatures, accept, find_whole, register, search_reference
 from gazemap.tracking.state import RefState

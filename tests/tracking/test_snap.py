@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
+from gazemap.geometry import apply
 from gazemap.tracking import snap
 from gazemap.tracking.anchor import step_frame
 from gazemap.tracking.config import TrackerConfig
-from gazemap.tracking.homography import apply
 from gazemap.tracking.points import seed_points
 from gazemap.tracking.search import FrameFeatures
 from gazemap.tracking.snap import snap_dense, snap_points

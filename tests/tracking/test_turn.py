@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
+from gazemap.geometry import apply
 from gazemap.references import Reference
 from gazemap.tracking import backward
 from gazemap.tracking.backward import backfill, turned_back
 from gazemap.tracking.config import TrackerConfig
-from gazemap.tracking.homography import apply
 from gazemap.tracking.points import track
 from gazemap.tracking.prepared import PreparedReference, prepare_reference
 from gazemap.tracking.state import LOST, REGISTERED, TRACKED, Context, RefState

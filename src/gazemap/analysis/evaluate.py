@@ -108,10 +108,10 @@ def _ratio(a: float, b: float) -> float:
 def _scores(name: str, pred: np.ndarray, truth: np.ndarray) -> dict[str, float | str]:
     tp, fp = int(np.sum(pred & truth)), int(np.sum(pred & ~truth))
     fn, tn = int(np.sum(~pred & truth)), int(np.sum(~pred & ~truth))
-    return _table_row(name, tp, fp, fn, tn)
+    return table_row(name, tp, fp, fn, tn)
 
 
-def _table_row(name: str, tp: int, fp: int, fn: int, tn: int) -> dict[str, float | str]:
+def table_row(name: str, tp: int, fp: int, fn: int, tn: int) -> dict[str, float | str]:
     recall, tnr = _ratio(tp, tp + fn), _ratio(tn, tn + fp)
     return {"aoi": name, "tp": tp, "fp": fp, "fn": fn, "tn": tn,
             "precision": _ratio(tp, tp + fp), "recall": recall, "true_negative_rate": tnr,
@@ -137,5 +137,5 @@ def evaluate(result: MappingResult, annotations: pd.DataFrame, unit: str = "fram
         rows.append(_scores(name, pred == name, truth))
     table = pd.DataFrame(rows, columns=EVALUATION_COLUMNS)
     total = table[["tp", "fp", "fn", "tn"]].sum()
-    overall = _table_row("overall", *(int(total[c]) for c in ("tp", "fp", "fn", "tn")))
+    overall = table_row("overall", *(int(total[c]) for c in ("tp", "fp", "fn", "tn")))
     return pd.concat([table, pd.DataFrame([overall])], ignore_index=True)

@@ -24,6 +24,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..errors import ConfigError, FormatError, MissingFileError
+from ..geometry import convex_in_order
 
 __all__ = ["AOI", "whole_image_aoi", "load_aois", "unit_from_ref", "AOI_SPACES", "assign", "hit_table",
            "HIT_COLUMNS"]
@@ -43,13 +44,6 @@ def unit_from_ref(corners: Array) -> Array:
     return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
 
 
-def _convex_in_order(corners: Array) -> bool:
-    c = np.asarray(corners, np.float64)
-    e = np.roll(c, -1, axis=0) - c
-    nxt = np.roll(e, -1, axis=0)
-    return bool(np.all(e[:, 0] * nxt[:, 1] - e[:, 1] * nxt[:, 0] > 0))
-
-
 @dataclass(frozen=True)
 class AOI:
     name: str
@@ -64,7 +58,7 @@ class AOI:
         object.__setattr__(self, "corners", c)
         if not np.all(np.isfinite(c)):
             raise ValueError(f"AOI {self.name!r}: corners must be finite")
-        if not _convex_in_order(c):
+        if not convex_in_order(c):
             raise ValueError(f"AOI {self.name!r}: corners must form a convex quadrilateral "
                              "in the order top-left, top-right, bottom-right, bottom-left")
 
@@ -186,7 +180,7 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
             ref = references[0]
         if ref not in references:
             raise FormatError(f"AOI {name!r} names unknown reference {ref!r}", path)
-        if not _convex_in_order(corners):
+        if not convex_in_order(corners):
             raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
                               "order top-left, top-right, bottom-right, bottom-left", path)
         entry = {"name": str(name), "reference": ref, "corners": corners}

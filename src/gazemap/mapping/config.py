@@ -33,7 +33,7 @@ class MapConfig:
     view (their corners straddle a frame's horizon, or the cubic's outline is not convex),
     a gaze sample is placed on the cubic through its positions in the four frames only
     where all four put it within this many times the reference's size of the reference;
-    elsewhere on the straight line between its two frames (see ``_near``) (reference sizes)."""
+    elsewhere on the straight line between its two frames (see ``near_reference``) (reference sizes)."""
     occlusion_check: str = "auto"
     """``auto``: a sample whose surroundings in the frame do not match the reference is
     reported occluded; ``off``: never (a reference showing changing content, a screen).

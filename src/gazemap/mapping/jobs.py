@@ -25,12 +25,12 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from .._imaging import inside
-from ..camera import RawLattice
 from ..errors import CancelledError
+from ..geometry import apply
+from ..lattice import RawLattice
 from ..recording import Recording
 from ..references import Reference
 from ..tracking.anchor import LOST, TRACKED, AnchorTracker, ChunkResult, PreparedReference
-from ..tracking.homography import apply
 from ..video import VideoReader, nearest
 from .cache import ChunkCache, digest, fingerprint_file
 from .config import MapConfig, keyed_settings

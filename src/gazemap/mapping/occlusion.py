@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from .._imaging import sample_points
 from ..camera import CameraModel
-from ..tracking.homography import apply
+from ..geometry import apply
 from .aoi import AOI
 
 __all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "patch_scores"]

@@ -11,20 +11,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..tracking.homography import image_corners, inverse
+from ..geometry import apply_each, convex, image_corners, inverse
 
-__all__ = ["located_positions", "apply_each"]
+__all__ = ["located_positions"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 CUBIC_REACH = 3.0
 """The default of ``MapConfig.cubic_reach`` (reference sizes)."""
-
-
-def apply_each(hs: Array, pts: Array) -> Array:
-    """Apply per-point homographies (N, 3, 3) to points (N, 2)."""
-    hom = np.einsum("nij,nj->ni", hs, np.column_stack([pts, np.ones(len(pts))]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return hom[:, :2] / hom[:, 2:3]
 
 
 def located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArray[np.intp],
@@ -42,7 +35,7 @@ def located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArra
     the reference's corners on the cubic through the four frames
     (:func:`_through_moving_corners`), and on the cubic through positions only where
     those corners do not outline a view and all four positions lie within ``reach`` of
-    the reference (:func:`_near`).  Elsewhere the two frames are blended linearly.
+    the reference (:func:`near_reference`).  Elsewhere the two frames are blended linearly.
     Where only the nearer one is located, a sample at the edge of a located run, it is
     moved on along the run's two outermost frames (with ``frame_times``; else the nearer
     frame is taken): on the fast scenes (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 ->
@@ -73,7 +66,7 @@ def located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArra
         nodes = np.stack([before, p0[idx], p1[idx], after], axis=1)  # (M, 4, 2)
         times = ft[(k0[idx] - 1)[:, None] + np.arange(4)]
         weights = _lagrange_weights(times, t[idx])
-        near = _near(nodes, size, reach) if size is not None else np.ones(len(idx), bool)
+        near = near_reference(nodes, size, reach) if size is not None else np.ones(len(idx), bool)
         out[idx[near]] = np.einsum("mk,mkd->md", weights[near], nodes[near])
         if size is not None:
             corners = image_corners(size) if region is None else region
@@ -102,7 +95,7 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
     seen_at[at] = _frame_corners(h_frames[at], ref_corners)  # each frame's once
     seen = seen_at[frames]  # (M, 4 frames, 4 corners, 2)
     corners = np.einsum("mk,mkcd->mcd", weights, seen)  # (M, 4, 2) at the samples' times
-    ok = _convex(corners)
+    ok = convex(corners)
     placed = apply_each(_ref_from_corners(corners[ok], ref_corners), und[idx[ok]])
     fin = np.isfinite(placed).all(axis=1)
     out[idx[ok][fin]] = placed[fin]
@@ -118,16 +111,6 @@ def _frame_corners(ref_from_frame: Array, ref_corners: Array) -> Array:
     one_side = (np.sign(hom[..., 2]) == np.sign(hom[..., :1, 2])).all(axis=1)
     pts[~one_side] = np.nan
     return pts
-
-
-def _convex(corners: Array) -> NDArray[np.bool_]:
-    """Which outlines (M, 4, 2) are finite, convex and turn one way, as every view of a
-    plane in front of the camera (the cubic between four such views might not be)."""
-    edges = np.roll(corners, -1, axis=1) - corners
-    nxt = np.roll(edges, -1, axis=1)
-    with np.errstate(invalid="ignore"):
-        cross = edges[..., 0] * nxt[..., 1] - edges[..., 1] * nxt[..., 0]
-        return np.asarray((cross > 0).all(axis=1) | (cross < 0).all(axis=1))
 
 
 def _ref_from_corners(frame_corners: Array, ref_corners: Array) -> Array:
@@ -163,7 +146,7 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
     out[idx] = out[idx] + s[:, None] * (out[idx] - inner)
 
 
-def _near(nodes: Array, size: tuple[int, int], reach: float) -> NDArray[np.bool_]:
+def near_reference(nodes: Array, size: tuple[int, int], reach: float) -> NDArray[np.bool_]:
     """Which samples' positions (M, K, 2) all lie within a reference of ``size`` (W, H)
     grown by ``reach`` times its size on every side.  Far outside the picture a
     homography from a few points bunched in a corner of it extrapolates wildly (seed-3

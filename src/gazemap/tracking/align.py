@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .homography import apply
+from ..geometry import apply
 from .motion import smear_along
 from .pixels import correlation, match_levels, reduced, ref_coords, work_scale
 from .points import adopt, seed_confirmed

@@ -46,7 +46,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel, RawLattice
+from ..camera import CameraModel
+from ..lattice import RawLattice
 from .align import align_in_place, aligned_smeared
 from .backward import backfill, settle_back
 from .coast import coast

@@ -12,9 +12,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._imaging import inside as in_image
+from ..geometry import apply
 from .align import refine_blurred
 from .coast import coast
-from .homography import apply
 from .motion import extrapolate
 from .points import track
 from .prepared import PreparedReference

@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 from .._io import atomic_file
 from ..camera import CameraModel
 from ..errors import CancelledError
-from .homography import apply
+from ..geometry import apply
 
 __all__ = ["ChainConfig", "central_rectangle", "enhance", "valid_transform", "ChainTracker",
            "PairCache", "feature_name", "rect_corners"]

@@ -12,7 +12,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Estimate", "estimate", "apply", "inverse", "plausible"]
+from ..geometry import apply, box_corners, edge_turns, image_corners
+
+__all__ = ["Estimate", "estimate", "plausible"]
 
 Array = NDArray[np.floating]  # float32 or float64
 
@@ -30,27 +32,6 @@ class Estimate:
 
     def __bool__(self) -> bool:
         return self.ok
-
-
-def inverse(hs: Array) -> Array:
-    """Inverses of homographies (3, 3) or (M, 3, 3); NaN for a singular one (a degenerate
-    estimate, or a table written by another tool), where ``np.linalg.inv`` raises for
-    the whole stack."""
-    hs = np.asarray(hs, np.float64)
-    try:
-        return np.linalg.inv(hs)
-    except np.linalg.LinAlgError:
-        if hs.ndim == 2:
-            return np.full((3, 3), np.nan)
-        return np.stack([inverse(h) for h in hs])
-
-
-def apply(h: Array, pts: Array) -> Array:
-    """Apply a 3x3 homography to points (N, 2)."""
-    pts = np.asarray(pts, np.float64).reshape(-1, 2)
-    hom = np.column_stack([pts, np.ones(len(pts))]) @ np.asarray(h).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return hom[:, :2] / hom[:, 2:3]
 
 
 def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
@@ -73,18 +54,6 @@ def estimate(src: Array, dst: Array, threshold: float, min_inliers: int,
     if not np.all(np.isfinite(h)) or abs(np.linalg.det(h)) < 1e-12:
         return Estimate(None, k, n, "degenerate"), inl
     return Estimate(h / h[2, 2], k, n), inl
-
-
-def box_corners(x0: float, y0: float, x1: float, y1: float) -> Array:
-    """The corners (4, 2; TL TR BR BL) of the box from (x0, y0) to (x1, y1)."""
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
-
-
-def image_corners(size: tuple[int, int]) -> Array:
-    """The outline (4, 2; TL TR BR BL) of a ``size`` = (W, H) image: its pixels' outer
-    edges, pixel centres at integer coordinates."""
-    w, h = size
-    return box_corners(-0.5, -0.5, w - 0.5, h - 0.5)
 
 
 _BEYOND_VIEW = ("reference straddles the horizon", "corners at infinity", "view too oblique")
@@ -126,7 +95,7 @@ def _outline_reason(frame_from_ref: Array, box: Array, frame_width: float, min_s
     if not np.all(np.isfinite(c)):
         return "corners at infinity"
     edges = np.roll(c, -1, axis=0) - c
-    cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    cross = edge_turns(c)
     if not (np.all(cross > 0) or np.all(cross < 0)):
         return "outline not convex"
     if np.all(cross < 0):

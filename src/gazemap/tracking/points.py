@@ -11,8 +11,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._imaging import in_mask
+from ..geometry import apply
 from .flow import followed
-from .homography import Estimate, apply, estimate
+from .homography import Estimate, estimate
 from .pixels import high_passed, match_levels
 from .prepared import PreparedReference
 from .state import Array, Context, RefState

@@ -14,7 +14,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import CameraModel, RawLattice
+from ..camera import CameraModel
+from ..lattice import RawLattice
 from .config import TrackerConfig
 from .motion import MotionGate
 

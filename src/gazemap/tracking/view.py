@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .homography import Estimate, apply, plausible
+from ..geometry import apply
+from .homography import Estimate, plausible
 from .prepared import PreparedReference
 from .state import Array, Context
 

@@ -18,9 +18,9 @@ import pandas as pd
 
 from ..analysis import Analysis, analyze
 from ..camera import CameraModel
+from ..geometry import apply, image_corners, inverse
 from ..mapping import MappingResult, read_result
 from ..mapping.corrections import read_corrections, write_corrections
-from ..tracking.homography import apply, image_corners, inverse
 
 __all__ = ["analysis_of", "summary", "overlay", "fixations", "correct", "picture_png"]
 

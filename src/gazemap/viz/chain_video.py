@@ -18,12 +18,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
+from ..geometry import apply_in_front
 from ..mapping.engine import MappingResult
 from ..ownership import owned_file
 from ..recording import Recording
 from ..tracking.chain import rect_corners
 from ..video import VideoReader, VideoWriter
-from .video import _homographies, _transform
+from .video import homographies_by_frame
 
 __all__ = ["write_chain_video", "FADE", "CYAN", "GREEN", "BLUE", "MAGENTA", "AMBER"]
 
@@ -51,11 +52,11 @@ def _inside(p: Array, w: int, h: int) -> NDArray[np.bool_]:
 
 def _draw_past(img: NDArray[np.uint8], age: int, k_from_j: Array, rect: Array,
                gaze: Array | None, w: int, h: int) -> None:
-    poly = _transform(k_from_j, rect)
+    poly = apply_in_front(k_from_j, rect)
     if np.isfinite(poly).all():
         cv2.polylines(img, [np.round(poly).astype(np.int32)], True, GREEN, 1, cv2.LINE_AA)
     if gaze is not None and len(gaze):
-        pts = _transform(k_from_j, gaze)
+        pts = apply_in_front(k_from_j, gaze)
         ok = np.isfinite(pts).all(axis=1) & _inside(pts, w, h)
         for a, b, good in zip(pts[:-1], pts[1:], ok[:-1] & ok[1:], strict=True):
             if good:
@@ -70,7 +71,7 @@ def write_chain_video(result: MappingResult, rec: Recording, path: Path,
     if result.run.get("method") != "chain":
         raise ConfigError("the tracking visualization is for mappings made with --method chain")
     name = result.references[0].name
-    nums, key_from = _homographies(result)[name]
+    nums, key_from = homographies_by_frame(result)[name]
     keyframe = int(result.run["keyframe"])
     p = np.asarray(result.run["undistorted_camera_matrix"], np.float64)
     rect = rect_corners(tuple(result.run["central_rectangle"]))
@@ -96,7 +97,7 @@ def write_chain_video(result: MappingResult, rec: Recording, path: Path,
                     _cross(img, q, BLUE, 6)
             if index >= keyframe:
                 for c in rois:
-                    poly = _transform(cur_from_key, c)
+                    poly = apply_in_front(cur_from_key, c)
                     if np.isfinite(poly).all():
                         cv2.polylines(img, [np.round(poly).astype(np.int32)], True, AMBER, 2, cv2.LINE_AA)
             out.write(img[: h - h % 2, : w - w % 2], rec.frame_times[index] - rec.frame_times[int(nums[0])])

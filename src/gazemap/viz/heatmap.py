@@ -106,11 +106,11 @@ def render_scanpath(image: Image, fixations: pd.DataFrame, reference: str) -> Im
         cv2.circle(out, tuple(map(int, p)), r, (0, 80, 200), max(1, int(scale)), cv2.LINE_AA)
     placed: list[tuple[int, int, int, int]] = []
     for k, (p, r) in enumerate(zip(pts, radii, strict=True)):  # numbers last, over every circle
-        _number(out, str(k + 1), (int(p[0]), int(p[1])), r, scale, placed)
+        draw_number(out, str(k + 1), (int(p[0]), int(p[1])), r, scale, placed)
     return out
 
 
-def _number(img: Image, label: str, centre: tuple[int, int], r: int, scale: float,
+def draw_number(img: Image, label: str, centre: tuple[int, int], r: int, scale: float,
             placed: list[tuple[int, int, int, int]]) -> None:
     """Write ``label`` at its fixation's circle: at the centre, or beside the circle where
     the centre would cover a number already written (fixations close together)."""

@@ -18,11 +18,11 @@ from numpy.typing import NDArray
 
 from ..camera import CameraModel
 from ..errors import CancelledError
+from ..geometry import apply_in_front, image_corners, inverse
 from ..mapping.aoi import AOI
 from ..mapping.engine import MappingResult
 from ..ownership import owned_file
 from ..recording import Recording
-from ..tracking.homography import image_corners, inverse
 from ..video import VideoReader, VideoWriter
 
 __all__ = ["STATUS_COLOURS", "write_scene_video", "write_reference_video", "outline_ref",
@@ -44,17 +44,10 @@ def outline_ref(corners: Array, per_edge: int = 24) -> Array:
     return np.vstack([c[i] + s * (c[(i + 1) % 4] - c[i]) for i in range(4)] + [c[:1]])
 
 
-def _transform(h: Array, pts: Array) -> Array:
-    """Points through a homography; NaN where they land behind (w <= 0)."""
-    hom = np.column_stack([pts, np.ones(len(pts))]) @ h.T
-    out = hom[:, :2] / np.where(hom[:, 2:3] > 1e-12, hom[:, 2:3], np.nan)
-    return out
-
-
 def project_to_raw(ref_pts: Array, ref_from_und: Array, camera: CameraModel, p: Array) -> Array:
     """Reference points into raw scene pixels (NaN where not visible, and all NaN for a
     singular homography)."""
-    und = _transform(inverse(ref_from_und), ref_pts)
+    und = apply_in_front(inverse(ref_from_und), ref_pts)
     with np.errstate(invalid="ignore"):
         far = ~(np.abs(und) < 1e5).all(axis=1)
     und[far] = np.nan
@@ -82,7 +75,8 @@ def _polyline(img: Image, pts: Array, colour: tuple[int, int, int], thickness: i
                       cv2.LINE_AA)
 
 
-def _homographies(result: MappingResult) -> dict[str, tuple[NDArray[np.int64], Array]]:
+def homographies_by_frame(result: MappingResult) -> dict[str, tuple[NDArray[np.int64], Array]]:
+    """Per reference: the frames of its homographies table and their ``ref_from_undistorted``."""
     return {n: _table_homographies(df) for n, df in result.homographies.items()}
 
 
@@ -91,8 +85,8 @@ def _table_homographies(df: pd.DataFrame) -> tuple[NDArray[np.int64], Array]:
     return df["frame"].to_numpy(np.int64), df[cols].to_numpy(np.float64).reshape(-1, 3, 3)
 
 
-def _aoi_homographies(result: MappingResult,
-                      homs: dict) -> list[tuple[AOI, tuple[NDArray[np.int64], Array]]]:
+def aoi_homographies_by_frame(result: MappingResult,
+                              homs: dict) -> list[tuple[AOI, tuple[NDArray[np.int64], Array]]]:
     """Each AOI with the homographies that carry it: its reference's, or in keyframe mode
     its plane's."""
     planes = result.run.get("planes", {})
@@ -202,8 +196,8 @@ def write_scene_video(result: MappingResult, rec: Recording, path: Path,
                       progress: Progress | None = None,
                       cancel: Callable[[], bool] | None = None) -> Path:
     """The scene video of the mapped section with gaze, references and AOIs drawn."""
-    homs = _homographies(result)
-    aoi_homs = _aoi_homographies(result, homs)
+    homs = homographies_by_frame(result)
+    aoi_homs = aoi_homographies_by_frame(result, homs)
     nums = next(iter(homs.values()))[0]
     f0, f1 = int(nums[0]), int(nums[-1]) + 1
     p = np.asarray(result.run["undistorted_camera_matrix"], np.float64)
@@ -231,7 +225,7 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
     """The reference with the gaze of each frame (a fading trail of ``trail`` frames) and
     the part of the reference the scene camera sees (its footprint, cyan)."""
     ref = next(r for r in result.references if r.name == reference)
-    nums, hs = _homographies(result)[reference]
+    nums, hs = homographies_by_frame(result)[reference]
     per = result.per_reference[reference]
     xy = per[["x", "y"]].to_numpy(np.float64)
     frames = _Frames(result)
@@ -251,7 +245,7 @@ def write_reference_video(result: MappingResult, reference: str, path: Path, tra
             for k, index in enumerate(nums):
                 img = base.copy()
                 if np.isfinite(hs[k]).all():
-                    _polyline(img, _transform(hs[k], border) * scale, FOOTPRINT_COLOUR, 2)
+                    _polyline(img, apply_in_front(hs[k], border) * scale, FOOTPRINT_COLOUR, 2)
                 rows = frames.of(int(index))
                 ok = rows[np.isin(frames.status[rows], ("mapped", "occluded"))]
                 history = (history + [xy[ok] * scale])[-trail:]
