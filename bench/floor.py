@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 from naive import mapped_from_frames
 
-from gazemap.mapping.engine import MapConfig, MappingResult
+from gazemap.mapping.config import MapConfig
+from gazemap.mapping.result import MappingResult
 from gazemap.recording import Recording
 from gazemap.references import Reference
 from gazemap.synth.score import true_homographies

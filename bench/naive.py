@@ -11,7 +11,9 @@ import cv2
 import numpy as np
 
 from gazemap.mapping.aoi import whole_image_aoi
-from gazemap.mapping.engine import MapConfig, MappingResult, assemble
+from gazemap.mapping.assemble import assemble, complete
+from gazemap.mapping.config import MapConfig
+from gazemap.mapping.result import MappingResult
 from gazemap.recording import Recording
 from gazemap.references import Reference
 from gazemap.video import VideoReader
@@ -52,9 +54,10 @@ def mapped_from_frames(rec: Recording, refs: list[Reference], p: np.ndarray, hs:
     occl = {r.name: np.full(len(rec.gaze), np.nan) for r in refs}
     aois = [whole_image_aoi(r.name, *r.size) for r in refs]
     und = rec.camera.undistorted_from_raw(rec.gaze.xy, p)
-    result = assemble(rec, refs, aois, MapConfig(), (0, n), und, hs, status, inliers, occl)
+    config = MapConfig()
+    result = assemble(rec, refs, aois, config, (0, n), und, hs, status, inliers, occl)
     total = time.perf_counter() - t_start
-    result.run.update({"method": method, "frames_per_second": n / total, "timings": {"total_s": total}})
+    complete(result, rec, method=method, section=(0, n), timings={"total_s": total}, config=config, p=p)
     return result
 
 

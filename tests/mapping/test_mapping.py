@@ -243,8 +243,8 @@ def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
 def test_planes_merge_into_the_keyframe_by_where_samples_fall():
     """Exact merge of two planes' results: a sample mapped on a plane keeps that plane's
     position; one on neither takes the located plane whose region is nearest there."""
-    from gazemap.mapping.engine import MappingResult
     from gazemap.mapping.keyframe import KeyframePlanes, merge_planes
+    from gazemap.mapping.result import MappingResult
     from gazemap.references import Reference
 
     img = np.zeros((100, 200, 3), np.uint8)
@@ -353,7 +353,7 @@ def test_cancel_stops_cleanly(small, tmp_path):
 
 
 def _chunked(workers: int):
-    from gazemap.mapping.engine import MapConfig
+    from gazemap.mapping.config import MapConfig
     from gazemap.tracking.config import TrackerConfig
 
     return MapConfig(tracker=TrackerConfig(chunk_frames=20), workers=workers)
@@ -518,7 +518,7 @@ def test_a_followed_reference_is_handed_over_to_the_next_chunk(small, monkeypatc
     the first chunk are followed on through the next, where the normal run has them."""
     import threading
 
-    from gazemap.mapping.engine import MapConfig
+    from gazemap.mapping.config import MapConfig
     from gazemap.tracking import anchor
     from gazemap.tracking.anchor import AnchorTracker
     from gazemap.tracking.config import TrackerConfig

@@ -14,7 +14,7 @@ from gazemap.camera import THESIS_CAMERA
 from gazemap.cli import main as cli
 from gazemap.mapping import read_result, write_result
 from gazemap.mapping.chain import chain_key, key_from_frames, map_chain, precompute
-from gazemap.mapping.engine import MapConfig
+from gazemap.mapping.config import MapConfig
 from gazemap.tracking.chain import (
     ChainConfig,
     PairCache,

@@ -9,7 +9,7 @@ import pandas as pd
 
 from ..camera import CameraModel
 from ..mapping.clock import with_t
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from .evaluate import check_annotations, evaluate, read_annotations
 from .fixations import FixationConfig, detect_fixations

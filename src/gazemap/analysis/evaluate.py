@@ -27,7 +27,7 @@ import pandas as pd
 
 from .._io import read_table, text
 from ..errors import ConsistencyError, FormatError
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..recording import LOW_CONFIDENCE
 
 __all__ = ["read_annotations", "check_annotations", "evaluate", "EVALUATION_COLUMNS"]

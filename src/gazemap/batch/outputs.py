@@ -24,7 +24,7 @@ import pandas as pd
 
 from .._io import read_table, text
 from ..mapping import read_result
-from ..mapping.engine import STATUSES
+from ..mapping.result import STATUSES
 from ..ownership import owned_file
 from ..viz.heatmap import HeatmapConfig, render_heatmap, sample_density
 from ..viz.report import REPORT_CSS, html_table, png_uri

@@ -24,7 +24,9 @@ from typing import Any
 
 from .. import __version__
 from ..mapping.cache import digest, fingerprint_file
-from ..mapping.engine import MapConfig, chunk_numbers, keyed_settings, recording_digest, reference_digest
+from ..mapping.config import MapConfig, keyed_settings
+from ..mapping.engine import chunk_numbers
+from ..mapping.jobs import recording_digest, reference_digest
 from ..recording import Recording, section_frames
 from ..references import load_reference
 from ..tracking.config import TrackerConfig

@@ -62,7 +62,8 @@ def _config(spec: dict[str, Any]):
 
 def _register(spec: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
     from ..mapping.cache import ChunkCache
-    from ..mapping.engine import cache_keys, register_chunks
+    from ..mapping.engine import register_chunks
+    from ..mapping.jobs import cache_keys
 
     rec = open_route(spec["route"])
     refs = [load_reference(p) for p in spec["references"]]

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from ..recording import LOW_CONFIDENCE
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..mapping.clock import with_t
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 
 __all__ = ["TABLE_FORMATS", "result_tables", "write_tables"]

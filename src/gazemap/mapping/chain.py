@@ -8,17 +8,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from .. import __version__
 from ..errors import ConfigError
 from ..recording import Recording, check_clock
 from ..tracking.chain import ChainConfig, ChainTracker, PairCache, cache_path, feature_name
 from ..video import VideoReader
+from .assemble import assemble, complete
 from .cache import digest, fingerprint_file
-from .engine import MapConfig, MappingResult, assemble, finish
+from .config import MapConfig
 from .keyframe import keyframe_aois
+from .result import MappingResult
 
 __all__ = ["map_chain", "precompute", "chain_key"]
 
@@ -93,16 +93,9 @@ def map_chain(recording: Recording, keyframe: int, raw_aois: list[dict[str, Any]
     timings["total_s"] = time.perf_counter() - t_start
     counts = {name: int((res.status == code).sum()) for code, name in
               ((2, "tracked"), (3, "corrected"), (4, "repeated"))}
-    result.run.update({
-        "gazemap_version": __version__, "opencv_version": cv2.__version__, "method": "chain",
-        "features": tracker.detector.name, "keyframe": keyframe, "frames": [f0, f1 - 1],
-        "frames_processed": f1 - f0, "pairs_from_cache": cached_before,
-        "frames_per_second": (f1 - f0) / max(timings["total_s"], 1e-9), "timings": timings,
-        "config": config.to_dict(), "chain_config": chain.to_dict(), "references": [ref.name],
-        "central_rectangle": list(tracker.rect), "transform_counts": counts,
-        "undistorted_camera_matrix": p.tolist(),
-    })
-    finish(result, recording)
+    complete(result, recording, method="chain", section=(f0, f1), timings=timings, config=config, p=p,
+             features=tracker.detector.name, keyframe=keyframe, pairs_from_cache=cached_before,
+             chain_config=chain.to_dict(), central_rectangle=list(tracker.rect), transform_counts=counts)
     return result
 
 

@@ -31,6 +31,7 @@ from ..lattice import RawLattice
 from ..recording import Recording
 from ..references import Reference
 from ..tracking.anchor import LOST, TRACKED, AnchorTracker, ChunkResult, PreparedReference
+from ..tracking.state import FrameGaze
 from ..video import VideoReader, nearest
 from .cache import ChunkCache, digest, fingerprint_file
 from .config import MapConfig, keyed_settings
@@ -252,8 +253,8 @@ class Job:
                     self._report(1)
 
         tracker = AnchorTracker(self.rec.camera, self.p, refs, self.cfg.tracker, self.lattice)
-        res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame, self._gaze_at,
-                                             core=count)
+        res: ChunkResult = tracker.run_chunk(frames, start, count + ahead, on_frame,
+                                             self._frame_gaze(start, count + ahead), core=count)
         out: dict[str, dict[str, np.ndarray]] = {}
         for n in names:
             idx, val = _latest(scores[n])
@@ -266,13 +267,20 @@ class Job:
         idx = np.arange(self.lo[index], self.hi[index])
         return idx[self.rec.gaze.confidence[idx] >= self.cfg.low_confidence]
 
-    def _gaze_at(self, index: int) -> Array | None:
-        """Mean raw gaze of the confident samples nearest to frame ``index``."""
-        idx = self._confident_samples(index)
-        if idx.size == 0:
-            return None
-        xy = self.rec.gaze.xy[idx]
-        return xy.mean(axis=0) if np.isfinite(xy).all() else None
+    def _frame_gaze(self, start: int, count: int) -> FrameGaze:
+        """Each frame's gaze point from ``start`` on (``count`` frames, fewer at the
+        video's end): the mean raw gaze of the confident samples nearest to it (NaN where
+        there is none, or one is not finite), and that point undistorted."""
+        raw = np.full((max(0, min(count, self.rec.frame_count - start)), 2), np.nan)
+        for k in range(len(raw)):
+            idx = self._confident_samples(start + k)
+            if idx.size:
+                raw[k] = self.rec.gaze.xy[idx].mean(axis=0)
+        und = np.full_like(raw, np.nan)
+        ok = np.isfinite(raw).all(axis=1)
+        if ok.any():
+            und[ok] = self.rec.camera.undistorted_from_raw(raw[ok], self.p)
+        return FrameGaze(raw, und)
 
     def _occlusion(self, refs: list[PreparedReference], index: int, gray: NDArray[np.uint8],
                    hs: dict[str, Array | None], scores: dict[str, list[tuple[NDArray[np.intp], Array]]],

@@ -26,7 +26,10 @@ from ..errors import ConfigError
 from ..recording import Recording
 from ..references import Reference, keyframe_reference
 from .aoi import AOI, whole_image_aoi
-from .engine import MapConfig, MappingResult, Progress, map_recording
+from .config import MapConfig
+from .engine import map_recording
+from .jobs import Progress
+from .result import MappingResult
 
 __all__ = ["KeyframePlanes", "keyframe_aois", "keyframe_planes", "map_keyframe", "merge_planes"]
 

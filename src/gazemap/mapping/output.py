@@ -45,7 +45,7 @@ from ..references import Reference
 from .aoi import AOI, HIT_COLUMNS
 from .clock import with_t
 from .corrections import apply_corrections, read_corrections
-from .engine import MappingResult
+from .result import MappingResult
 
 __all__ = ["write_result", "read_result", "planned_files"]
 

@@ -65,8 +65,8 @@ from .state import (
     ChunkResult,
     ChunkState,
     Context,
+    FrameGaze,
     FrameHook,
-    GazeAt,
     RefState,
     Status,
 )
@@ -84,9 +84,10 @@ class AnchorTracker:
         self.ctx = Context(camera, p, config, lattice if lattice is not None else RawLattice(camera, p))
 
     def run_chunk(self, frames: Iterable[tuple[int, NDArray[np.uint8]]], start: int, count: int,
-                  on_frame: FrameHook | None = None, gaze_at: GazeAt | None = None,
+                  on_frame: FrameHook | None = None, gaze: FrameGaze | None = None,
                   core: int | None = None) -> ChunkResult:
-        """Process ``count`` consecutive frames starting with a fresh search.
+        """Process ``count`` consecutive frames starting with a fresh search, with each
+        frame's gaze point (``gaze``, row k the chunk's k-th frame) as the search's hint.
 
         With ``core``, frames from ``core`` on are a look-ahead: processing stops there
         unless a reference is lost at frame ``core - 1``, and once every such reference
@@ -113,10 +114,9 @@ class AnchorTracker:
             history.append(gray)
             chunk.gate.update(gray)
             chunk.view_motion.append(chunk.gate.step.copy())
-            gaze = gaze_at(index) if gaze_at is not None else None
-            chunk.gaze_history.append(None if gaze is None else
-                                      ctx.camera.undistorted_from_raw(gaze[None], ctx.p)[0])
-            search = FrameFeatures(ctx, gray, gaze)
+            point = gaze.at(k) if gaze is not None else None
+            chunk.gaze_history.append(None if point is None else point[1])
+            search = FrameFeatures(ctx, gray, None if point is None else point[0])
             for ref in self.refs:
                 n = ref.reference.name
                 cv2.setRNGSeed(index)

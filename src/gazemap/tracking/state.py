@@ -20,7 +20,7 @@ from .config import TrackerConfig
 from .motion import MotionGate
 
 __all__ = ["Array", "Status", "LOST", "REGISTERED", "TRACKED", "Context", "RefState", "Saved",
-           "ChunkState", "ChunkResult", "FrameHook", "GazeAt"]
+           "ChunkState", "ChunkResult", "FrameHook", "FrameGaze"]
 
 Array = NDArray[np.floating]  # float32 or float64
 
@@ -140,5 +140,18 @@ FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None], Array], N
 """Called with each frame processed or filled in: its index, the frame, each reference's
 ``ref_from_undistorted`` there (None where not located) and the view's motion into it
 (px, a vector)."""
-GazeAt = Callable[[int], Array | None]
-"""The raw gaze point at a frame's index, or None where there is none."""
+
+
+class FrameGaze(NamedTuple):
+    """Each frame's gaze point, the hint a chunk's search looks around: row k is the
+    chunk's k-th frame, in raw pixels and in the undistorted view (NaN rows where a
+    frame has none)."""
+
+    raw: Array
+    undistorted: Array
+
+    def at(self, k: int) -> tuple[Array, Array] | None:
+        """The raw and undistorted point of the chunk's k-th frame, or None."""
+        if k >= len(self.raw) or not np.isfinite(self.raw[k]).all():
+            return None
+        return self.raw[k], self.undistorted[k]

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..analysis import Analysis
 from ..errors import ConfigError
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from .chain_video import write_chain_video
 from .heatmap import (

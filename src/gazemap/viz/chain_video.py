@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from ..geometry import apply_in_front
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from ..recording import Recording
 from ..tracking.chain import rect_corners

@@ -19,7 +19,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..analysis import Analysis
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from .heatmap import HeatmapConfig, fixation_density, render_heatmap, render_scanpath, sample_density
 

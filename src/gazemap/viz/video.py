@@ -20,7 +20,7 @@ from ..camera import CameraModel
 from ..errors import CancelledError
 from ..geometry import apply_in_front, image_corners, inverse
 from ..mapping.aoi import AOI
-from ..mapping.engine import MappingResult
+from ..mapping.result import MappingResult
 from ..ownership import owned_file
 from ..recording import Recording
 from ..video import VideoReader, VideoWriter
