@@ -209,6 +209,30 @@ def _hand_result_with_tables() -> MappingResult:
     return r
 
 
+
+def test_the_mappings_own_low_confidence_threshold_holds_downstream(tmp_path):
+    """A mapping made with ``MapConfig(low_confidence=0.9)``: evaluation, the Eyetrace
+    export and fixations take two samples at 0.8 as low confidence, as its statuses do;
+    a run record without the setting keeps the default 0.6."""
+    ann = tmp_path / "ann.csv"
+    ann.write_text("aoi,start,end\nA,0.0,0.15\nB,0.5,0.75\n")
+    got = {}
+    for threshold in (None, 0.9):
+        r = _hand_result_with_tables()
+        conf = np.ones(10)
+        conf[[1, 5]] = 0.8
+        r.gaze["confidence"] = r.scene_gaze["confidence"] = conf
+        r.scene_gaze["timestamp"] = np.arange(10) / 100
+        r.run["camera"] = THESIS_CAMERA.to_dict()
+        if threshold is not None:
+            r.run["config"] = {"low_confidence": threshold}
+        table = evaluate(r, read_annotations(ann)).set_index("aoi")
+        valid = eyetrace_tables(r)["r.tsv"]["field.gaze.valid"].astype(int).tolist()
+        got[threshold] = (tuple(table.loc["overall", ["tp", "fp", "fn", "tn"]]), valid,
+                          list(analyze(r).fixations["samples"]))
+    assert got[None] == ((4, 1, 1, 14), [1] * 10, [10])
+    assert got[0.9] == ((2, 1, 3, 14), [1, 0, 1, 1, 1, 0, 1, 1, 1, 1], [8])
+
 # ----------------------------------------------------------------- exports
 def test_eyetrace_export_follows_the_journal_layout(tmp_path, mapped):
     result, refs = mapped

@@ -197,6 +197,33 @@ def test_keyframe_mode_maps_onto_the_clicked_paintings(small):
     assert res.run["config"]["tracker"]["polish"] is False
 
 
+def test_dense_alignments_follow_the_mode_unless_given(small, monkeypatch):
+    """Left to the mode, the dense alignments are on against reference images and off
+    against a keyframe; a value given is kept in keyframe mode too (not overwritten)."""
+    from gazemap.mapping import keyframe
+    from gazemap.mapping.config import MapConfig
+    from gazemap.tracking.config import TrackerConfig
+
+    rec = open_recording(small)
+    key = json.loads((small / "truth" / "keyframe_aois.json").read_text())
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def settings_only(rec, planes, aois, config, **kw):  # stands in for the mapping itself
+        seen.append((config.tracker.polish, config.tracker.snap_dense))
+        raise Stop
+
+    monkeypatch.setattr(keyframe, "map_recording", settings_only)
+    for tracker in (TrackerConfig(), TrackerConfig(polish=True), TrackerConfig(snap_dense=True)):
+        with pytest.raises(Stop):
+            keyframe.map_keyframe(rec, key["keyframe"], key["aois"], config=MapConfig(tracker=tracker))
+    assert seen == [(False, False), (True, False), (False, True)]
+    assert TrackerConfig().settled(keyframe=False) == TrackerConfig(polish=True, snap_dense=True)
+    assert TrackerConfig(polish=False).settled(keyframe=False).polish is False
+
+
 def test_keyframe_rois_are_planes_of_their_own(render, tmp_path):
     """The keyframe shows three paintings; the viewer turns between two of them.  One
     homography from the whole keyframe found the painting looked at in half of these

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pandas as pd
@@ -41,7 +41,10 @@ def analyze(result: MappingResult, config: AnalysisConfig = AnalysisConfig()) ->
     """Fixations (with their AOIs) and AOI metrics of a mapping."""
     if result.scene_gaze is None:
         raise ValueError("the mapping holds no scene gaze (written by an older gazemap?)")
-    fx = detect_fixations(result.scene_gaze, camera_of(result), result.gaze, config.fixations)
+    fixations = config.fixations
+    if fixations.low_confidence is None:  # the mapping's threshold, as its statuses
+        fixations = replace(fixations, low_confidence=result.low_confidence)
+    fx = detect_fixations(result.scene_gaze, camera_of(result), result.gaze, fixations)
     start = result.run.get("first_frame_time")
     hom = next(iter(result.homographies.values()), None)
     if hom is not None and len(hom):

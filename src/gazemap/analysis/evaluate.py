@@ -28,7 +28,6 @@ import pandas as pd
 from .._io import read_table, text
 from ..errors import ConsistencyError, FormatError
 from ..mapping.result import MappingResult
-from ..recording import LOW_CONFIDENCE
 
 __all__ = ["read_annotations", "check_annotations", "evaluate", "EVALUATION_COLUMNS"]
 
@@ -85,7 +84,7 @@ def _units(result: MappingResult, unit: str) -> tuple[np.ndarray, np.ndarray, np
     """(frame number or -1, time from the first frame, predicted AOI) per unit."""
     g = result.gaze
     t0 = float(result.run.get("first_frame_time", g["timestamp"].iloc[0]))
-    ok = (g["status"] != "outside_video") & (g["confidence"] >= LOW_CONFIDENCE)
+    ok = (g["status"] != "outside_video") & (g["confidence"] >= result.low_confidence)
     g = g[ok]
     if unit == "sample":
         return (g["frame"].to_numpy(), g["timestamp"].to_numpy() - t0,

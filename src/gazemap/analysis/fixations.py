@@ -63,8 +63,10 @@ class FixationConfig:
     """I-DT: shortest fixation (s; Salvucci & Goldberg 2000)."""
     max_gap_s: float = 0.075
     """A longer gap of invalid samples ends a fixation (s; Tobii's gap fill-in default)."""
-    low_confidence: float = LOW_CONFIDENCE
-    """Samples below this confidence are gaps (0..1)."""
+    low_confidence: float | None = None
+    """Samples below this confidence are gaps (0..1); None: the mapping's own threshold
+    (``MapConfig.low_confidence``) where fixations are found for a mapping, else
+    :data:`~gazemap.recording.LOW_CONFIDENCE`."""
     px_per_degree: float = 14.0
     """Without a camera model: pixels per degree for the default pixel thresholds
     (a 1280 px wide scene camera with a ~90 deg field of view)."""
@@ -185,7 +187,8 @@ def detect_fixations(scene_gaze: pd.DataFrame, camera: CameraModel | None,
     xy = scene_gaze[["x", "y"]].to_numpy(np.float64)
     conf = scene_gaze["confidence"].to_numpy(np.float64)
     dirs, angular = _directions(camera, xy)
-    valid = np.nonzero((conf >= config.low_confidence) & np.isfinite(dirs).all(axis=1))[0]
+    low = LOW_CONFIDENCE if config.low_confidence is None else config.low_confidence
+    valid = np.nonzero((conf >= low) & np.isfinite(dirs).all(axis=1))[0]
     tv, pv = t[valid], dirs[valid]
     if config.method == "ivt":
         thr = config.velocity_deg_s if angular else (

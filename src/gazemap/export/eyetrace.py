@@ -26,7 +26,6 @@ import pandas as pd
 
 from ..mapping.result import MappingResult
 from ..ownership import owned_file
-from ..recording import LOW_CONFIDENCE
 
 __all__ = ["JOURNAL_COLUMNS", "eyetrace_tables", "write_eyetrace", "write_journal"]
 
@@ -61,7 +60,7 @@ def eyetrace_tables(result: MappingResult) -> dict[str, pd.DataFrame]:
     rows = (g["status"] != "outside_video").to_numpy()
     t0 = float(result.run.get("first_frame_time", g["timestamp"].iloc[0]))
     t_ms = (g["timestamp"].to_numpy()[rows] - t0) * 1000.0
-    confident = g["confidence"].to_numpy()[rows] >= LOW_CONFIDENCE
+    confident = g["confidence"].to_numpy()[rows] >= result.low_confidence
     out = {}
     for ref in result.references:
         per = result.per_reference[ref.name]

@@ -22,12 +22,6 @@ class MapConfig:
     """Samples below this confidence are reported, not mapped (0..1)."""
     balance: float = 1.0
     """Undistorted pinhole view as in the thesis (R = I, balance 1, same size)."""
-    keyframe_polish: bool = False
-    """Keyframe mode: polish registrations and align tracked frames densely
-    (``TrackerConfig.polish`` and ``snap_dense``, both set from this).  Off: against
-    a keyframe (noise, compression and vignetting of the video in it) it made the calm and
-    fast scenes' errors worse (median 0.047 -> 0.059 and 0.063 -> 0.078 %, p95 0.125 ->
-    0.245 % on the calm one), the crowd and walk better (walk median 0.096 -> 0.075 %)."""
     cubic_reach: float = CUBIC_REACH
     """Where the cubic through the reference's corners in four frames does not outline a
     view (their corners straddle a frame's horizon, or the cubic's outline is not convex),

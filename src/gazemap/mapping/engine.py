@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -47,6 +48,7 @@ def map_recording(
     if not references:
         raise ConfigError("at least one reference is needed")
     check_clock(recording)
+    config = replace(config, tracker=config.tracker.settled(keyframe=False))
     loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
     names = [r.name for r in loaded]
     if len(set(names)) != len(names):
@@ -95,6 +97,7 @@ def register_chunks(recording: Recording, references: Sequence[Reference | str |
     computed apart (on a cluster) and give what one job would.  Returns the number of
     chunk-reference pairs computed."""
     check_clock(recording)
+    config = replace(config, tracker=config.tracker.settled(keyframe=False))
     loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
     prepared = [prepare_reference(r, config.tracker) for r in loaded]
     p = recording.camera.undistorted_camera_matrix(config.balance)

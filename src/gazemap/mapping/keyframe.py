@@ -137,8 +137,7 @@ def map_keyframe(
     """Map every gaze sample onto the undistorted keyframe ``frame`` and the ROIs clicked
     on it (``aois``: dicts with name and corners in raw scene pixels of that frame)."""
     kp = keyframe_planes(recording, frame, aois, config)
-    config = replace(config, tracker=replace(config.tracker, polish=config.keyframe_polish,
-                                                             snap_dense=config.keyframe_polish))
+    config = replace(config, tracker=config.tracker.settled(keyframe=True))
     result = map_recording(recording, kp.planes, kp.plane_aois(), config=config, frames=frames,
                            cache_dir=cache_dir, progress=progress, cancel=cancel)
     return merge_planes(result, kp)

@@ -7,6 +7,7 @@ from typing import Any
 
 import pandas as pd
 
+from ..recording import LOW_CONFIDENCE
 from ..references import Reference
 from .aoi import AOI, hit_table
 
@@ -40,6 +41,12 @@ class MappingResult:
     aoi_hits: pd.DataFrame | None = None
     """Every AOI's hits (:func:`~gazemap.mapping.aoi.hit_table`), as read from an output
     folder; None: computed from ``gaze`` and ``aois`` where asked for (:meth:`hits`)."""
+
+    @property
+    def low_confidence(self) -> float:
+        """The confidence below which the mapping reported samples, not mapped
+        (``MapConfig.low_confidence`` of its run; the default for records without it)."""
+        return float(self.run.get("config", {}).get("low_confidence", LOW_CONFIDENCE))
 
     def hits(self) -> pd.DataFrame:
         """Every AOI's hits: one row per mapped sample and AOI it lies in."""

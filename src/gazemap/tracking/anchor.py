@@ -165,7 +165,7 @@ class AnchorTracker:
             s.since_anchor += 1
             weak = count < cfg.min_tracked
             if ((weak or s.since_anchor >= cfg.anchor_interval)
-                    and align_in_place(ctx, ref, s, gray, polish=cfg.polish and not weak)):
+                    and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish) and not weak)):
                 count = len(s.raw)
             elif weak:
                 break
@@ -193,7 +193,7 @@ def step_frame(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefSt
     s.since_window += 1
     weak = s.ref_from_undistorted is None or tracked < cfg.min_tracked
     if s.ref_from_undistorted is not None and (weak or s.since_anchor >= cfg.anchor_interval):
-        if not weak and align_in_place(ctx, ref, s, gray, polish=cfg.polish):
+        if not weak and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish)):
             return REGISTERED, len(s.raw)
         est = register_in_region(ctx, ref, s, gray)
         if est:

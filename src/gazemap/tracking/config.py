@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from ..errors import ConfigError
@@ -174,12 +174,12 @@ class TrackerConfig:
     blur_shares: tuple[float, ...] = (0.33, 0.66)
     """Shares of the motion between frames tried as the length of the motion blur when a
     smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
-    polish: bool = True
+    polish: bool | None = None
     """Follow each registration's corner alignment with a dense one (ECC) and seed the
-    tracked points from it: median error 0.050 -> 0.040 % (calm), p95 0.23 -> 0.14 % (calm)
-    and 0.52 -> 0.44 % (walk).  The keyframe mode turns it off (``MapConfig.
-    keyframe_polish``): a keyframe carries the video's noise, compression and vignetting,
-    and its calm scene's p95 doubled (0.125 -> 0.245 %)."""
+    tracked points from it.  None: the mode's default (:meth:`settled`), on against a
+    reference image, where every pixel pins a smooth or dark picture down better than its
+    few corners; off against a keyframe, which carries the video's noise, compression and
+    vignetting into the alignment (the reasons and figures: docs/decisions.md)."""
     snap: bool = True
     """Re-estimate each tracked frame's homography from its points aligned to the warped
     reference (:func:`~gazemap.tracking.snap.snap_points`; where ``snap_dense`` is off
@@ -187,13 +187,11 @@ class TrackerConfig:
     0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
     On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
     0.056 %, walk p95 0.41 -> 0.47 %)."""
-    snap_dense: bool = True
+    snap_dense: bool | None = None
     """Align each tracked frame densely (ECC, every pixel's intensity) from where its
     tracked points put the reference, before the corner snap, which is the fallback where
-    the dense alignment fails (:func:`~gazemap.tracking.snap.snap_dense`).  A smooth or dark
-    picture is pinned down by every pixel better than by its few corners, as at the
-    registrations' polish.  Off in keyframe mode with
-    ``MapConfig.keyframe_polish``."""
+    the dense alignment fails (:func:`~gazemap.tracking.snap.snap_dense`).  None: the
+    mode's default, as for ``polish`` and for the same reasons (:meth:`settled`)."""
     snap_dense_iterations: int = 10
     """Most ECC iterations of that alignment (count): it starts within a pixel, and 2, 5,
     10 or 60 left the walk's retina alike (measured unflattened)."""
@@ -271,5 +269,14 @@ class TrackerConfig:
         if not 0 < self.ratio < 1 or not 0 < self.search_scale <= 1:
             raise ConfigError("ratio and search_scale must lie in (0, 1]")
 
+    def settled(self, keyframe: bool) -> TrackerConfig:
+        """These settings with those left to the mode (None) set: the dense alignments
+        (``polish``, ``snap_dense``) on against reference images, off against a keyframe.
+        A value given is kept in either mode."""
+        dense = not keyframe
+        return replace(self, polish=dense if self.polish is None else self.polish,
+                       snap_dense=dense if self.snap_dense is None else self.snap_dense)
+
     def to_dict(self) -> dict[str, Any]:
+        """The settings as plain values (for ``run.json`` and cache keys)."""
         return asdict(self)

@@ -105,7 +105,7 @@ def accept(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
         est = validated(ctx, est, ref, ref_pts[finite][inl])
     if est:
         s.ref_from_undistorted, s.since_anchor = est.h, 0
-        if not refine(ctx, ref, s, gray, polish=ctx.cfg.polish):
+        if not refine(ctx, ref, s, gray, polish=bool(ctx.cfg.polish)):
             seed_confirmed(ctx, ref, s, gray)
         s.origin, s.origin_gray = s.raw.copy(), gray
     return est

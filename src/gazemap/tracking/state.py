@@ -50,6 +50,11 @@ class Context:
     cfg: TrackerConfig
     lattice: RawLattice
 
+    def __post_init__(self) -> None:
+        # settings left to the mode are those against a reference image unless settled
+        # before (the keyframe mode settles them for a keyframe)
+        object.__setattr__(self, "cfg", self.cfg.settled(keyframe=False))
+
     @property
     def px(self) -> float:
         """Pixels of this view per pixel of a 1280 px wide one: thresholds are given at 1280."""
