@@ -32,6 +32,8 @@ GRID = 8
 
 @dataclass(frozen=True)
 class CalibrationConfig:
+    """The settings of a camera calibration from a video of a chessboard
+    (:func:`calibrate_video`)."""
     board: tuple[int, int] = (9, 6)
     """Inner corners per row and column (OpenCV's convention)."""
     square: float = 25.0
@@ -49,6 +51,8 @@ class CalibrationConfig:
 
 @dataclass
 class Calibration:
+    """A calibration's outcome: the camera model, its RMS reprojection error (px), the views
+    used, the frames examined, and the share of the image the chosen views' boards cover."""
     camera: CameraModel
     rms: float
     """RMS reprojection error of the used corners (px)."""
@@ -73,6 +77,9 @@ class _View:
 def find_views(video: Path, config: CalibrationConfig,
                progress: Callable[[int, int], None] | None = None
                ) -> tuple[list[_View], int, tuple[int, int]]:
+    """The chessboard views found in frames spread evenly over ``video`` (at most
+    ``config.max_candidates`` examined); returns the views, the number of frames examined
+    and the video's size."""
     info = probe(video)
     step = max(1, info.frame_count // config.max_candidates)
     wanted = set(range(0, info.frame_count, step))
@@ -137,6 +144,9 @@ def _solve(views: list[_View], size: tuple[int, int],
 
 def calibrate_video(video: str | Path, config: CalibrationConfig = CalibrationConfig(),
                     progress: Callable[[int, int], None] | None = None) -> Calibration:
+    """Calibrate the scene camera from ``video`` of a chessboard: views found, a distinct set
+    chosen, the model fitted (pinhole or fisheye). A board found in too few frames, or a fit
+    that fails, raises a FormatError naming the video."""
     video = Path(video)
     if min(config.board) < 2:
         raise ConfigError(f"a board needs at least 2x2 inner corners, not {config.board}")

@@ -108,6 +108,7 @@ class CameraModel:
         return CameraModel(self.model, width, height, k, self.dist_coeffs.copy())
 
     def to_dict(self) -> dict[str, Any]:
+        """The camera as plain values (the layout of a camera JSON file and of ``run.json``)."""
         return {
             "model": self.model,
             "width": self.width,
@@ -118,6 +119,7 @@ class CameraModel:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CameraModel:
+        """A camera from :meth:`to_dict`'s values."""
         return cls(
             model=data["model"],
             width=int(data["width"]),
@@ -127,6 +129,7 @@ class CameraModel:
         )
 
     def save(self, path: str | Path) -> None:
+        """Write the camera to ``path`` as JSON (:meth:`to_dict`)."""
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
     # ------------------------------------------------------------------ rays

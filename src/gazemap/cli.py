@@ -354,6 +354,8 @@ COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv``; returns the exit code: 0 done, 2 bad input (one line on
+    stderr naming the file and the problem), 130 stopped by the user."""
     args = parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)

@@ -48,6 +48,8 @@ def own_clock_table(rec: Path, path: Path, clock_s: float = 92.458) -> Path:
 
 
 def run(out: Path) -> int:
+    """``make demo``: render a synthetic recording into ``out``, show its summary, map it onto
+    its paintings and make the results and the report; returns the exit code."""
     rec, mapped = out / "recording", out / "mapped"
     steps = [["synth", str(rec), "--scene", "calm", "--seconds", "10", "--size", "1280x720"]]
     for step in steps + [["info", str(rec)]]:

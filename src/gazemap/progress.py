@@ -24,6 +24,8 @@ class ProgressBar:
         self._last = 0.0
 
     def __call__(self, done: int, total: int) -> None:
+        """Report that ``done`` of ``total`` are done: a bar with the rate and the time left,
+        redrawn at most every ``min_interval`` seconds and always at the end."""
         now = time.perf_counter()
         if done < total and now - self._last < self.min_interval:
             return

@@ -70,6 +70,8 @@ class Gaze:
 
     @classmethod
     def from_arrays(cls, t: Any, x: Any, y: Any, confidence: Any = None) -> Gaze:
+        """Gaze from columns: times (s), raw scene x and y (px) and confidence (all 1 where not
+        given)."""
         t = np.asarray(t, dtype=np.float64)
         conf = np.ones(len(t)) if confidence is None else confidence
         return cls(t, np.column_stack([x, y]), conf)
@@ -105,6 +107,7 @@ class Recording:
 
     @property
     def frame_count(self) -> int:
+        """The number of frames of the scene video."""
         return len(self.frame_times)
 
     @property
@@ -114,20 +117,24 @@ class Recording:
 
     @property
     def frame_interval(self) -> float:
+        """The median time between frames (s; 0 for a single frame)."""
         return float(np.median(np.diff(self.frame_times))) if self.frame_count > 1 else 0.0
 
     @property
     def frame_rate(self) -> float:
+        """Frames per second, from the median frame interval (0 for a single frame)."""
         return 1.0 / self.frame_interval if self.frame_interval > 0 else 0.0
 
     @property
     def gaze_rate(self) -> float:
+        """Gaze samples per second, from the median positive interval between samples."""
         dt = np.diff(self.gaze.timestamps)
         dt = dt[dt > 0]
         return 1.0 / float(np.median(dt)) if dt.size else 0.0
 
     @property
     def size(self) -> tuple[int, int]:
+        """Width and height of the scene video (px)."""
         return self.camera.width, self.camera.height
 
 

@@ -28,6 +28,7 @@ class Reference:
 
     @property
     def size(self) -> tuple[int, int]:
+        """Width and height of the reference image (px)."""
         return int(self.image.shape[1]), int(self.image.shape[0])
 
     @property
@@ -42,10 +43,13 @@ class Reference:
 
     @property
     def gray(self) -> NDArray[np.uint8]:
+        """The reference in grey levels."""
         return cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY) if self.image.ndim == 3 else self.image
 
 
 def load_reference(path: str | Path, name: str | None = None) -> Reference:
+    """A reference from an image file, named ``name`` or after the file; a missing, unreadable
+    or tiny image raises an error naming the file."""
     path = Path(path)
     if not path.is_file():
         raise MissingFileError("reference image not found", path)

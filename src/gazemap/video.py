@@ -62,6 +62,7 @@ class VideoInfo:
 
     @property
     def fps(self) -> float:
+        """Mean frames per second over the video's frame times (0 for a single frame)."""
         t = self.frame_times
         return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else 0.0
 
@@ -140,6 +141,7 @@ class VideoReader:
         self.close()
 
     def close(self) -> None:
+        """Close the video file."""
         self._container.close()
 
     def _decoded(self) -> Iterator[Any]:
@@ -225,6 +227,8 @@ class VideoWriter:
         self.close()
 
     def write(self, image: NDArray[np.uint8], time: float | None = None) -> None:
+        """Add ``image`` (grey or BGR) at ``time`` (s; None: the next frame at the writer's
+        rate); times closer than the 90 kHz clock's tick are spread by a tick."""
         fmt = "gray" if image.ndim == 2 else "bgr24"
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=fmt)
         t = self._count / self._fps if time is None else time
@@ -238,6 +242,7 @@ class VideoWriter:
         self._count += 1
 
     def close(self) -> None:
+        """Flush the encoder and close the file."""
         if self._container is None:
             return
         for packet in self._stream.encode():

@@ -22,17 +22,22 @@ __all__ = ["AnalysisConfig", "Analysis", "analyze", "write_analysis", "evaluate"
 
 @dataclass(frozen=True)
 class AnalysisConfig:
+    """The settings of :func:`analyze`: fixation detection and AOI metrics."""
     fixations: FixationConfig = field(default_factory=FixationConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
 
 @dataclass
 class Analysis:
+    """What :func:`analyze` gives: the fixations (with their references and AOIs) and one row
+    of metrics per AOI."""
     fixations: pd.DataFrame
     aoi_metrics: pd.DataFrame
 
 
 def camera_of(result: MappingResult) -> CameraModel | None:
+    """The scene camera a mapping was made with (from its run record), or None for a record
+    without one."""
     data = result.run.get("camera")
     return CameraModel.from_dict(data) if data else None
 

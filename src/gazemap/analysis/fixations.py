@@ -47,6 +47,8 @@ FIXATION_COLUMNS = ["fixation", "onset", "offset", "duration", "samples", "x", "
 
 @dataclass(frozen=True)
 class FixationConfig:
+    """The settings of fixation detection (:func:`detect_fixations`), each with its unit and
+    source."""
     method: str = "ivt"
     """``ivt`` (velocity) or ``idt`` (dispersion)."""
     velocity_deg_s: float = 30.0
@@ -80,6 +82,7 @@ class FixationConfig:
             raise ConfigError(f"fixation method must be 'ivt' or 'idt', not {self.method!r}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as plain values (for ``run.json``)."""
         return asdict(self)
 
 

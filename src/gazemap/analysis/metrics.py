@@ -41,6 +41,7 @@ METRIC_COLUMNS = ["aoi", "reference", "dwell_time", "share_of_time", "visits", "
 
 @dataclass(frozen=True)
 class MetricsConfig:
+    """The settings of the AOI metrics (:func:`aoi_metrics`)."""
     visit_gap_s: float = 0.1
     """Low-confidence samples (blinks) up to this long do not end a visit (s)."""
 

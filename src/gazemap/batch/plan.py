@@ -41,6 +41,8 @@ BOOKS = ".batch"
 
 @dataclass
 class Task:
+    """One unit of a study's work: its kind, the key of what it depends on (its inputs'
+    fingerprints and settings), what it computes, and the tasks it must wait for."""
     id: str
     kind: str
     """``register``, ``map``, ``analyze`` or ``study``."""
@@ -57,6 +59,8 @@ class Task:
 
 @dataclass
 class Planned:
+    """A study's plan: the tasks to run, in an order that respects their dependencies, and the
+    recordings that could not be planned."""
     tasks: list[Task]
     failures: dict[str, str]
     """Recordings that could not be planned: name -> the error's line."""
@@ -82,6 +86,7 @@ def open_route(route: dict[str, Any]) -> Recording:
 
 
 def manifest_path(out: Path, task_id: str) -> Path:
+    """Where the manifest of task ``task_id`` is kept under the study's output folder ``out``."""
     return Path(out) / BOOKS / "tasks" / (task_id.replace("/", "__") + ".json")
 
 

@@ -39,6 +39,8 @@ _PARTIAL = re.compile(r"^\..+\.part(\.[A-Za-z0-9]+)?$")
 
 @dataclass
 class StudyRun:
+    """What a study's run did: the tasks run, those skipped as done before, the failures (task
+    -> the error's line), the frames registered and the time it took."""
     planned: Planned
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)

@@ -81,6 +81,8 @@ class RecordingPlan:
 
 @dataclass(frozen=True)
 class Study:
+    """A study as its file describes it (:func:`read_study`): its recordings, the tracker
+    settings shared by all, the exports and report to make, and the frames per task."""
     path: Path
     recordings: tuple[RecordingPlan, ...]
     tracker: dict[str, Any] = field(default_factory=dict)
@@ -174,6 +176,18 @@ def read_study(path: str | Path) -> Study:
             raise r.fail("", "exports", f"{fmt!r} is not one of {', '.join(EXPORTS)}")
     if top.get("task_frames", 300) < 1:
         raise r.fail("", "task_frames", "must be 1 or more")
+    plans = _plans(r, top)
+    kept = [p for p in plans if p is not None]
+    if not kept:
+        raise r.fail("", "recordings", "the study names no recording")
+    return Study(r.path, tuple(kept), tracker, tuple(exports), top.get("report", True),
+                 top.get("task_frames", 300))
+
+
+def _plans(r: _Reader, top: dict[str, Any]) -> list[RecordingPlan | None]:
+    """The plan of every recording: those listed under ``recordings`` (named after their
+    folders), then those given as ``[recording.NAME]`` tables of their own (by a gaze
+    table and video); None where a recording is skipped."""
     tables = top.get("recording", {})
     listed = r.files("", "recordings", top.get("recordings", []), folders=True)
     names = _names(listed)
@@ -195,11 +209,7 @@ def read_study(path: str | Path) -> Study:
         plans.append(_plan(r, name, _route(r, name, own), top,
                            r.typed(f"recording.{name}", {k: v for k, v in own.items()
                                                          if k not in _GENERIC}, _OVERRIDES)))
-    kept = [p for p in plans if p is not None]
-    if not kept:
-        raise r.fail("", "recordings", "the study names no recording")
-    return Study(r.path, tuple(kept), tracker, tuple(exports), top.get("report", True),
-                 top.get("task_frames", 300))
+    return plans
 
 
 def _tracker(r: _Reader, data: dict[str, Any]) -> dict[str, Any]:

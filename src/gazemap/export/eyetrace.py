@@ -84,6 +84,8 @@ def write_journal(df: pd.DataFrame, path: Path) -> None:
 
 
 def write_eyetrace(result: MappingResult, folder: Path) -> list[Path]:
+    """Write the Eyetrace journal tables of ``result`` (:func:`eyetrace_tables`) into
+    ``folder``; returns the paths written."""
     paths = []
     for name, df in eyetrace_tables(result).items():
         path = Path(folder) / _safe(name)

@@ -35,6 +35,8 @@ def result_tables(result: MappingResult, extra: dict[str, pd.DataFrame] | None =
 
 
 def write_tables(tables: dict[str, pd.DataFrame], folder: Path, fmt: str) -> list[Path]:
+    """Write ``tables`` (name -> table) into ``folder`` as ``fmt`` (csv or parquet), each
+    through a temporary name; returns the paths written."""
     if fmt not in TABLE_FORMATS:
         raise ValueError(f"table format must be one of {TABLE_FORMATS}, not {fmt!r}")
     paths = []

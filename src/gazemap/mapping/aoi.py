@@ -46,6 +46,8 @@ def unit_from_ref(corners: Array) -> Array:
 
 @dataclass(frozen=True)
 class AOI:
+    """An area of interest: a convex quadrilateral on reference ``reference``, corners in
+    reference pixels (top left, top right, bottom right, bottom left)."""
     name: str
     reference: str
     corners: Array = field(repr=False)  # (4, 2) reference pixels, TL TR BR BL
@@ -64,6 +66,8 @@ class AOI:
 
     @property
     def unit_from_ref(self) -> Array:
+        """The homography from reference pixels to the AOI's unit square (0..1 along its top
+        and left edges)."""
         return unit_from_ref(self.corners)
 
     def coords(self, ref_xy: Array) -> Array:
@@ -76,6 +80,8 @@ class AOI:
 
     @staticmethod
     def inside(uv: Array) -> NDArray[np.bool_]:
+        """Which of the points ``uv`` (AOI coordinates, N x 2) lie in the AOI (its unit square,
+        edges included)."""
         with np.errstate(invalid="ignore"):
             return np.all((uv >= 0) & (uv <= 1), axis=1)
 
@@ -165,41 +171,44 @@ def load_aois(path: str | Path, references: list[str]) -> list[dict[str, Any]]:
     items = data.get("aois") if isinstance(data, dict) else None
     if not isinstance(items, list) or not items:
         raise FormatError('expected {"aois": [{"name": ..., "corners": [[x, y] x 4]}]}', path)
-    space = data.get("space")
-    out = []
-    for i, item in enumerate(items):
-        name = item.get("name") if isinstance(item, dict) else None
-        corners = np.asarray(item.get("corners", []), dtype=np.float64) if name else None
-        if not name or corners is None or corners.shape != (4, 2) or not np.isfinite(corners).all():
-            raise FormatError(f"AOI {i + 1} needs a name and four [x, y] corners", path)
-        ref = item.get("reference")
-        if ref is None:
-            if len(references) != 1:
-                raise FormatError(f"AOI {name!r} must name its reference (one of "
-                                  f"{', '.join(references)})", path)
-            ref = references[0]
-        if ref not in references:
-            raise FormatError(f"AOI {name!r} names unknown reference {ref!r}", path)
-        if not convex_in_order(corners):
-            raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
-                              "order top-left, top-right, bottom-right, bottom-left", path)
-        entry = {"name": str(name), "reference": ref, "corners": corners}
-        if not isinstance(item.get("dynamic", False), bool):
-            raise FormatError(f"AOI {name!r}: dynamic must be true or false", path)
-        if item.get("dynamic"):
-            entry["dynamic"] = True
-        where = item.get("space", space)
-        if where is not None:
-            if where not in AOI_SPACES:
-                raise FormatError(f"AOI {name!r}: space must be one of {', '.join(AOI_SPACES)}, "
-                                  f"not {where!r}", path)
-            entry["space"] = where
-        if item.get("plane") is not None:
-            if not isinstance(item["plane"], str) or not item["plane"]:
-                raise FormatError(f"AOI {name!r}: plane must be a name (text)", path)
-            entry["plane"] = item["plane"]
-        out.append(entry)
-    return out
+    return [_aoi_entry(item, i, data.get("space"), references, path) for i, item in enumerate(items)]
+
+
+def _aoi_entry(item: Any, i: int, space: str | None, references: list[str], path: Path) -> dict[str, Any]:
+    """Entry ``i`` of an AOIs file, checked (``space``: the file's, for entries without
+    their own)."""
+    name = item.get("name") if isinstance(item, dict) else None
+    corners = np.asarray(item.get("corners", []), dtype=np.float64) if name else None
+    if not name or corners is None or corners.shape != (4, 2) or not np.isfinite(corners).all():
+        raise FormatError(f"AOI {i + 1} needs a name and four [x, y] corners", path)
+    ref = item.get("reference")
+    if ref is None:
+        if len(references) != 1:
+            raise FormatError(f"AOI {name!r} must name its reference (one of "
+                              f"{', '.join(references)})", path)
+        ref = references[0]
+    if ref not in references:
+        raise FormatError(f"AOI {name!r} names unknown reference {ref!r}", path)
+    if not convex_in_order(corners):
+        raise FormatError(f"AOI {name!r}: corners must form a convex quadrilateral in the "
+                          "order top-left, top-right, bottom-right, bottom-left", path)
+    entry: dict[str, Any] = {"name": str(name), "reference": ref, "corners": corners}
+    if not isinstance(item.get("dynamic", False), bool):
+        raise FormatError(f"AOI {name!r}: dynamic must be true or false", path)
+    if item.get("dynamic"):
+        entry["dynamic"] = True
+    where = item.get("space", space)
+    if where is not None and where not in AOI_SPACES:
+        raise FormatError(f"AOI {name!r}: space must be one of {', '.join(AOI_SPACES)}, "
+                          f"not {where!r}", path)
+    if where is not None:
+        entry["space"] = where
+    plane = item.get("plane")
+    if plane is not None and (not isinstance(plane, str) or not plane):
+        raise FormatError(f"AOI {name!r}: plane must be a name (text)", path)
+    if plane is not None:
+        entry["plane"] = plane
+    return entry
 
 
 def reference_aois(path: str | Path, references: list[str]) -> list[AOI]:

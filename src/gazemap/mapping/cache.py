@@ -24,6 +24,7 @@ CACHE_VERSION = 1
 
 
 def default_cache_dir() -> Path:
+    """The cache folder: ``$GAZEMAP_CACHE_DIR``, else ``~/.cache/gazemap``."""
     env = os.environ.get("GAZEMAP_CACHE_DIR")
     return Path(env) if env else Path.home() / ".cache" / "gazemap"
 
@@ -51,10 +52,14 @@ def digest(*parts: Any) -> str:
 
 
 class ChunkCache:
+    """Per-chunk registration results of one cache key, one ``.npz`` file per chunk; with no
+    folder (``root`` None) it keeps nothing."""
     def __init__(self, root: Path | None, key: str):
         self.folder = None if root is None else Path(root) / key[:32]
 
     def load(self, chunk: int) -> dict[str, np.ndarray] | None:
+        """The arrays kept for chunk ``chunk``, or None where there are none or the file is
+        damaged (it is then computed again)."""
         if self.folder is None:
             return None
         path = self.folder / f"chunk_{chunk:06d}.npz"
@@ -67,6 +72,7 @@ class ChunkCache:
             return None  # a damaged entry is recomputed
 
     def save(self, chunk: int, arrays: dict[str, np.ndarray]) -> None:
+        """Keep the arrays of chunk ``chunk``, written through a temporary name."""
         if self.folder is None:
             return
         self.folder.mkdir(parents=True, exist_ok=True)

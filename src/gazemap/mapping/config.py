@@ -16,6 +16,8 @@ __all__ = ["MapConfig", "keyed_settings", "NOT_KEYED"]
 
 @dataclass(frozen=True)
 class MapConfig:
+    """The settings of a mapping, each with its unit: the tracker's and the occlusion check's,
+    the confidence below which samples are not mapped, and how outputs are assembled."""
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
     low_confidence: float = LOW_CONFIDENCE
@@ -57,6 +59,7 @@ class MapConfig:
             raise ConfigError(f"cubic_reach must be 0 or more, got {self.cubic_reach}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as plain values (for ``run.json`` and cache keys)."""
         return asdict(self)
 
 

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +49,10 @@ def cache_keys(rec: Recording, references: Sequence[Reference], config: MapConfi
     reference and chunk.  A reference's results do not depend on the other references
     (nor on its name), so adding one, or another ROI's plane, leaves the others' entries
     valid; they do depend on the gaze (the search looks around it, the occlusion checks
-    read it) and on every setting but those in ``_NOT_KEYED``."""
-    common = digest("anchor-v19", recording_digest(rec), keyed_settings(config))
+    read it) and on every setting but those in ``NOT_KEYED``, as they take effect
+    (settings left to the mode settled as against reference images, unless settled before)."""
+    settled = replace(config, tracker=config.tracker.settled(keyframe=False))
+    common = digest("anchor-v19", recording_digest(rec), keyed_settings(settled))
     return {r.name: digest(common, reference_digest(r)) for r in references}
 
 
@@ -67,6 +70,9 @@ def reference_digest(ref: Reference) -> str:
 
 
 class Job:
+    """One mapping's registration of a section: its chunks read from the cache or computed by
+    worker threads, each decoding its own runs of consecutive chunks, with progress,
+    cancelling, and the occlusion scores of the gaze on each frame."""
     def __init__(self, rec: Recording, prepared: list, p: Array, config: MapConfig,
                  cache_dir: Path | None, progress: Progress | None,
                  cancel: Callable[[], bool] | None):

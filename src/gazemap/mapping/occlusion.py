@@ -39,6 +39,8 @@ Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 
 @dataclass(frozen=True)
 class OcclusionConfig:
+    """The settings of the occlusion check: how the frame around each gaze sample is compared
+    with the reference there (:func:`patch_scores`), each with its unit."""
     radius: float = 0.025
     """Half-size of the compared patch, as share of the frame width (share); samples are
     weighted by a Gaussian of half that radius around the gaze point."""

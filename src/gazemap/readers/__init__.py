@@ -18,6 +18,8 @@ __all__ = ["Reader", "register", "readers", "open_recording", "reopen"]
 
 @dataclass(frozen=True)
 class Reader:
+    """A recording format: its name, a test whether a folder holds it (``sniff``), its reader,
+    and a line describing it."""
     name: str
     sniff: Callable[[Path], bool]
     read: Callable[[Path], Recording]
@@ -38,6 +40,7 @@ def register(name: str, description: str) -> Callable[[type], type]:
 
 
 def readers() -> dict[str, Reader]:
+    """Every known format by name, the built-in ones loaded first."""
     _load_builtin()
     return dict(_REGISTRY)
 

@@ -76,6 +76,9 @@ def _unix_offset(path: Path) -> float | None:
 
 
 def read_eyerectoo(folder: Path) -> Recording:
+    """Read an EyeRecToo recording folder: the Field video and its frame times, the journal's
+    gaze (milliseconds, field pixels), and the field camera's calibration where there is
+    one."""
     folder = Path(folder)
     video = find_video(folder, "Field")
     info = probe(video)

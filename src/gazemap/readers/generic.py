@@ -78,6 +78,9 @@ class GenericOptions:
 def read_generic(gaze: Path, video: Path, camera: Path | None = None,
                  columns: dict[str, str] | None = None, time_unit: str = "s", coords: str = "px",
                  origin: str = "top", offset: float = 0.0) -> Recording:
+    """Read any gaze table with a scene video (``--gaze/--video``): ``columns`` names the time,
+    x and y (and confidence, frame) columns; ``time_unit``, ``coords`` (px or normalized)
+    and ``origin`` say how to read them; ``offset`` (s) is added to the gaze clock."""
     opt = GenericOptions(str(gaze), str(video), None if camera is None else str(camera),
                          dict(columns or {"time": "timestamp", "x": "x", "y": "y"}), time_unit,
                          coords, origin, float(offset))

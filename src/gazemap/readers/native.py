@@ -34,6 +34,8 @@ NOT_VIDEO = {".csv", ".json", ".npy", ".intrinsics", ".extrinsics", ".time", ".p
 
 
 def find_video(folder: Path, stem: str = "scene") -> Path:
+    """The video ``<stem>.*`` in ``folder``: one of the usual suffixes first, else any other
+    file of that stem that is not a table; a MissingFileError where there is none."""
     for suffix in VIDEO_SUFFIXES:
         candidate = folder / f"{stem}{suffix}"
         if candidate.is_file():
@@ -106,6 +108,8 @@ def _check_centre(camera: CameraModel, path: Path) -> None:
 
 
 def read_native(folder: Path) -> Recording:
+    """Read a recording in gazemap's own layout (scene video, ``scene_timestamps.csv``,
+    ``gaze.csv`` in scene pixels, optional ``camera.json``)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise MissingFileError("recording folder not found", folder)

@@ -59,6 +59,9 @@ def _cloud_video(folder: Path) -> Path:
 
 
 def read_cloud(folder: Path) -> Recording:
+    """Read a Pupil Cloud download (Invisible or Neon timeseries with its scene video):
+    nanosecond clocks turned into seconds from the first frame, gaze in scene pixels, the
+    camera from ``scene_camera.json``."""
     folder = Path(folder)
     video = _cloud_video(folder)
     info = probe(video)
@@ -91,6 +94,7 @@ _CALIBRATION = np.dtype([("version", "u1"), ("serial", "S6"), ("scene_camera_mat
 
 
 def read_neon_calibration(path: Path, size: tuple[int, int]) -> CameraModel:
+    """The scene camera of a Neon ``calibration.bin`` for a video of ``size``."""
     require(path)
     raw = path.read_bytes()
     if len(raw) < _CALIBRATION.itemsize:
@@ -152,6 +156,9 @@ def _worn(paths: list[Path], n: int) -> np.ndarray:
 
 
 def read_neon_native(folder: Path) -> Recording:
+    """Read a Neon recording as the Companion app wrote it (``Neon Scene Camera v1 psN`` parts,
+    ``gaze psN.raw/.time``, ``calibration.bin``); parts whose scene video is missing are
+    named in a warning."""
     folder = Path(folder)
     parts = _parts(folder)
     if not parts:

@@ -142,6 +142,9 @@ def _sources(folder: Path) -> tuple[Path, Path, list[str]]:
 
 
 def read_pupil_core(folder: Path) -> Recording:
+    """Read a Pupil Core recording (Pupil Capture's ``gaze.pldata``, or a Player export's
+    ``gaze_positions.csv``): normalized gaze with its origin at the bottom turned into
+    world-video pixels, on Pupil time."""
     folder = Path(folder)
     world, gaze_path, notes = _sources(folder)
     video = find_video(world, "world")

@@ -66,6 +66,8 @@ def _normalized_gaze(items: list[tuple[float, Any]], size: tuple[int, int]
 
 
 def read_g3(folder: Path) -> Recording:
+    """Read a Tobii Pro Glasses 3 recording: ``scenevideo.mp4``, ``gazedata.gz`` (normalized
+    gaze2d) and the scene camera of ``recording.g3``."""
     folder = Path(folder)
     video = require(folder / "scenevideo.mp4", "scene video")
     info = probe(video)
@@ -95,6 +97,8 @@ def _g2_sync(packets: list[dict[str, Any]], path: Path) -> tuple[np.ndarray, np.
 
 
 def read_g2(folder: Path) -> Recording:
+    """Read a Tobii Pro Glasses 2 recording (segment 1): ``fullstream.mp4`` and
+    ``livedata.json.gz``, its gaze put on the video's clock by the video-time sync packets."""
     folder = Path(folder)
     seg = folder / "segments" / "1"
     video = require(seg / "fullstream.mp4", "scene video")

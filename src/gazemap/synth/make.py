@@ -55,6 +55,7 @@ given (then scaled to it)."""
 
 
 def synth_camera(opt: SynthOptions) -> CameraModel:
+    """The scene camera of a synthetic recording: the lens asked for, at the size asked for."""
     lens = LENSES.get(opt.lens)
     if lens is None:
         raise ConfigError(f"lens must be one of {', '.join(LENSES)}, not {opt.lens!r}")

@@ -27,6 +27,7 @@ GRID_DT = 0.001
 
 @dataclass
 class Fixation:
+    """A synthetic fixation: from time ``on`` to ``off`` (s) on a world point (m)."""
     on: float
     off: float
     point: Array  # world point, metres
@@ -45,6 +46,8 @@ class Dwell:
 
 
 def min_jerk(x: Array) -> Array:
+    """The minimum-jerk profile from 0 to 1 of ``x`` (0..1): how a head or an eye moves between
+    two places."""
     x = np.clip(x, 0.0, 1.0)
     return x**3 * (10 - 15 * x + 6 * x * x)
 
@@ -85,6 +88,8 @@ class Path:
     eye_height: float = 1.6
 
     def position(self, t: Array) -> Array:
+        """The eye's world position (m, N x 3) at times ``t`` (s), walking between the path's
+        points with minimum jerk."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
         span = self.times[i + 1] - self.times[i]

@@ -34,6 +34,8 @@ __all__ = ["Scene", "SCENES", "build_scene", "scene_names"]
 
 @dataclass
 class Scene:
+    """A synthetic scene: its room, the plan of what is looked at when, the walk, flashes (s)
+    and the video's exposure drift and noise (grey levels)."""
     name: str
     room: Room
     plan: list[Dwell]
@@ -354,6 +356,7 @@ SCENES: dict[str, Callable[[np.random.Generator, float, int], Scene]] = {
 
 
 def scene_names() -> list[str]:
+    """The names of the synthetic scenes, as ``gazemap synth --scene`` takes them."""
     return list(SCENES)
 
 

@@ -48,6 +48,9 @@ def _f1(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
 
 def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd.DataFrame],
                   ref_widths: dict[str, int]) -> dict[str, Any]:
+    """Score a mapping against a synthetic recording's truth: AOI F1 over confident samples,
+    position errors on each reference (share of its width), and the located share of the
+    samples in view."""
     truth = pd.read_csv(rec_dir / "truth" / "gaze.csv", keep_default_na=False)
     t_ref_x = pd.to_numeric(truth["ref_x"], errors="coerce").to_numpy()
     t_ref_y = pd.to_numeric(truth["ref_y"], errors="coerce").to_numpy()

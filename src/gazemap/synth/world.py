@@ -20,12 +20,15 @@ Image = NDArray[np.uint8]
 
 @dataclass(frozen=True)
 class Plane:
+    """A plane in the world through ``origin`` spanned by ``u`` and ``v`` (m): a picture's own
+    axes."""
     origin: Array
     u: Array
     v: Array
 
     @property
     def normal(self) -> Array:
+        """The plane's unit normal (v x u: towards the viewer of a picture on a wall)."""
         n = np.cross(self.v, self.u)
         return n / np.linalg.norm(n)
 
@@ -34,6 +37,7 @@ class Plane:
         return self.origin + np.multiply.outer(s, self.u) + np.multiply.outer(t, self.v)
 
     def local(self, points: Array) -> tuple[Array, Array]:
+        """The local coordinates along ``u`` and ``v`` of world ``points`` on the plane."""
         rel = points - self.origin.astype(points.dtype)
         return rel @ self.u.astype(points.dtype), rel @ self.v.astype(points.dtype)
 
@@ -60,10 +64,12 @@ class Painting:
 
     @property
     def height(self) -> float:
+        """The painting's height on the wall (m), from its width and the image's aspect."""
         h, w = self.image.shape[:2]
         return self.width * h / w
 
     def contains(self, s: Array, t: Array) -> NDArray[np.bool_]:
+        """Which wall coordinates (``s``, ``t``; m) fall on the painting."""
         return (s >= self.s0) & (s < self.s0 + self.width) & (t >= self.t0) & (t < self.t0 + self.height)
 
     def uv(self, s: Array, t: Array) -> tuple[Array, Array]:
@@ -85,6 +91,8 @@ class Person:
     height: float = 1.75
 
     def plane(self, time: float) -> Plane | None:
+        """The plane of the person walking past at ``time`` (s), or None while they are out of
+        the room."""
         if not self.t_start <= time <= self.t_end:
             return None
         centre = self.start + self.direction * self.speed * (time - self.t_start)
@@ -94,6 +102,8 @@ class Person:
 
 @dataclass(frozen=True)
 class Room:
+    """A synthetic room: its size (m), the paintings on its walls, the people walking through
+    it, and the seed of its walls' texture."""
     width: float  # along X
     depth: float  # along Z
     height: float
@@ -116,6 +126,7 @@ class Room:
         )
 
     def face_size(self, i: int) -> tuple[float, float]:
+        """Width and height (m) of face ``i`` of :attr:`faces`."""
         w, d, h = self.width, self.depth, self.height
         return ((w, h), (d, h), (w, h), (d, h), (w, d), (w, d))[i]
 
@@ -161,6 +172,7 @@ def floor_texture(rng: np.random.Generator, w_px: int, h_px: int, density: float
 
 
 def ceiling_texture(rng: np.random.Generator, w_px: int, h_px: int, density: float) -> Image:
+    """A ceiling's texture: light grey with a faint noise of ``density``."""
     n = _noise(rng, (h_px, w_px), (density * 0.3, 1.0))
     img = np.clip(230 * (1 + 0.03 * n[..., None]) * np.ones(3, np.float32), 0, 255)
     return img.astype(np.uint8)

@@ -193,25 +193,9 @@ def step_frame(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefSt
     s.since_window += 1
     weak = s.ref_from_undistorted is None or tracked < cfg.min_tracked
     if s.ref_from_undistorted is not None and (weak or s.since_anchor >= cfg.anchor_interval):
-        if not weak and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish)):
-            return REGISTERED, len(s.raw)
-        est = register_in_region(ctx, ref, s, gray)
-        if est:
-            return REGISTERED, est.inliers
-        if not weak:  # the alignment from it just failed: the tracked homography stands
-            return TRACKED, tracked
-        if moving_fast(ctx, chunk) and aligned_smeared(ctx, chunk, ref, s, gray, s.ref_from_undistorted):
-            return TRACKED, len(s.raw)
-        if align_in_place(ctx, ref, s, gray):
-            return TRACKED, len(s.raw)
-        h = s.ref_from_undistorted
-        if cfg.coast and coast(ctx, ref, s, gray, h if tracked >= cfg.min_kept else None, h, chunk.gate.step):
-            return TRACKED, len(s.raw)
-        if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
-            return TRACKED, tracked
-        s.where_lost, s.motion_at_loss = s.ref_from_undistorted, chunk.gate.total
-        s.ref_from_undistorted = None
-        s.since_search = cfg.search_max_interval  # search again at once
+        held = anchor_step(ctx, chunk, ref, s, gray, tracked, weak)
+        if held is not None:
+            return held
     if s.ref_from_undistorted is None and search_due(ctx, chunk, s):
         s.since_search, s.motion_at_search = 0, chunk.gate.total
         s.sharpness_at_search, s.view_at_search = chunk.gate.sharpness, chunk.gate.small
@@ -224,3 +208,36 @@ def step_frame(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefSt
     if cfg.snap and tracked:
         snap_tracked(ctx, ref, s, gray)
     return TRACKED, tracked
+
+
+def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,
+                gray: NDArray[np.uint8], tracked: int, weak: bool) -> tuple[Status, int] | None:
+    """A followed reference's anchor frame (every ``anchor_interval`` frames, or where its
+    ``tracked`` points are too few: ``weak``): aligned in place, else registered in its
+    region, else kept by what still holds (the tracked homography, the smeared frame's
+    alignment, the blocks in view, the points left).  Its status and count, or None where
+    nothing holds: it is then lost, and searched for at once."""
+    cfg = ctx.cfg
+    if not weak and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish)):
+        return REGISTERED, len(s.raw)
+    est = register_in_region(ctx, ref, s, gray)
+    if est:
+        return REGISTERED, est.inliers
+    if not weak:  # the alignment from it just failed: the tracked homography stands
+        return TRACKED, tracked
+    h = s.ref_from_undistorted
+    assert h is not None
+    if moving_fast(ctx, chunk) and aligned_smeared(ctx, chunk, ref, s, gray, h):
+        return TRACKED, len(s.raw)
+    if align_in_place(ctx, ref, s, gray):
+        return TRACKED, len(s.raw)
+    h = s.ref_from_undistorted  # a failed alignment leaves the homography it started from
+    assert h is not None
+    if cfg.coast and coast(ctx, ref, s, gray, h if tracked >= cfg.min_kept else None, h, chunk.gate.step):
+        return TRACKED, len(s.raw)
+    if tracked >= cfg.min_kept:  # partly hidden (a person in front): keep following
+        return TRACKED, tracked
+    s.where_lost, s.motion_at_loss = s.ref_from_undistorted, chunk.gate.total
+    s.ref_from_undistorted = None
+    s.since_search = cfg.search_max_interval  # search again at once
+    return None

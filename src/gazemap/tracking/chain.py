@@ -75,6 +75,8 @@ KEYFRAME, TRACKED, CORRECTED, REPEATED = 1, 2, 3, 4
 
 @dataclass(frozen=True)
 class ChainConfig:
+    """The settings of the thesis's chained method (``--method chain``), each with its unit
+    and, where it has one, the thesis's value."""
     unsharp_sigma: float = 3.0
     """Gaussian blur of the unsharp mask (px)."""
     unsharp_amount: float = 0.5
@@ -110,6 +112,7 @@ class ChainConfig:
     """Force the central rectangle's size (w, h); None: computed from the maps."""
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as plain values (for ``run.json`` and the cache key)."""
         return asdict(self)
 
 
@@ -149,6 +152,8 @@ def rect_corners(rect: tuple[int, int, int, int]) -> Array:
 
 # ------------------------------------------------------------------- 3.3.2 enhancement
 def enhance(gray: NDArray[np.uint8], cfg: ChainConfig, clahe: Any | None = None) -> NDArray[np.uint8]:
+    """The thesis's enhancement of a frame before its features are found: an unsharp mask, then
+    CLAHE."""
     blur = cv2.GaussianBlur(gray, (0, 0), cfg.unsharp_sigma)
     sharp = cv2.addWeighted(gray, 1.0 + cfg.unsharp_amount, blur, -cfg.unsharp_amount, 0)
     clahe = clahe or cv2.createCLAHE(cfg.clahe_clip, (cfg.clahe_tile, cfg.clahe_tile))
@@ -165,6 +170,8 @@ def _surf(cfg: ChainConfig) -> Any | None:
 
 
 def feature_name(cfg: ChainConfig) -> str:
+    """The name of the features the settings give: SURF where asked for (or, with ``auto``,
+    where the installed OpenCV has it), else SIFT."""
     if cfg.features == "sift":
         return "SIFT"
     surf = _surf(cfg)
@@ -264,13 +271,18 @@ class PairCache:
             self.pairs.clear()  # a damaged cache is recomputed, never trusted
 
     def get(self, a: int, b: int) -> tuple[Array | None, int] | None:
+        """The cached transform from frame ``b`` to frame ``a`` with its inliers, or None where
+        it was not computed."""
         return self.pairs.get((a, b))
 
     def put(self, a: int, b: int, h: Array | None, inliers: int) -> None:
+        """Keep the transform from frame ``b`` to frame ``a`` (None: none found) with its
+        inliers."""
         self.pairs[(a, b)] = (h, inliers)
         self.dirty = True
 
     def save(self) -> None:
+        """Write the pairs to the cache file, through a temporary name, where any were added."""
         if self.path is None or not self.dirty:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -312,11 +324,14 @@ class ChainTracker:
         self.cache = cache or PairCache(None)
 
     def undistort(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Frame ``gray`` in the undistorted pinhole view."""
         return cv2.remap(gray, *self.maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def run(self, frames: Iterator[tuple[int, NDArray[np.uint8]]], first: int, stop: int,
             progress: Callable[[int, int], None] | None = None,
             cancel: Callable[[], bool] | None = None) -> ChainResult:
+        """Chain frames ``first .. stop - 1`` onto the first one: each frame's transform from
+        the one before, composed, with the thesis's fallbacks where a pair fails."""
         n = stop - first
         out = np.tile(np.eye(3), (n, 1, 1))
         status = np.zeros(n, np.int8)

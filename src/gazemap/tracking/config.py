@@ -13,6 +13,8 @@ __all__ = ["TrackerConfig"]
 @dataclass(frozen=True)
 class TrackerConfig:
     # --- keypoints and matching -------------------------------------------------
+    """Every threshold of the default method's tracker (:mod:`gazemap.tracking.anchor`), each
+    with its unit."""
     frame_features: int = 1500
     """SIFT keypoints detected per search image (count)."""
     reference_features: int = 4000

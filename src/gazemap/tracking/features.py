@@ -24,6 +24,7 @@ class Features:
         return len(self.points)
 
     def subset(self, keep: NDArray[np.bool_]) -> Features:
+        """The features where ``keep`` is True."""
         return Features(self.points[keep], self.descriptors[keep])
 
 
@@ -70,6 +71,9 @@ class ReferenceIndex:
 
 def match(flann: cv2.FlannBasedMatcher, query: Features, n_train: int,
           ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Matches of ``query`` in the index of ``flann`` (``n_train`` features) that pass the
+    ratio test, each train feature taken once (its nearest query); returns the query and
+    train indices."""
     empty = np.zeros(0, np.intp)
     if len(query) < 2 or n_train < 2:
         return empty, empty

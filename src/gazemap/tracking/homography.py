@@ -21,6 +21,8 @@ Array = NDArray[np.floating]  # float32 or float64
 
 @dataclass(frozen=True)
 class Estimate:
+    """A homography estimated from matches (``h``, None where none), its inliers and matches,
+    and why it was rejected (``reason``; empty where it holds)."""
     h: Array | None
     inliers: int
     matches: int
@@ -28,6 +30,7 @@ class Estimate:
 
     @property
     def ok(self) -> bool:
+        """Whether the estimate holds: a homography that passed every check."""
         return self.h is not None and not self.reason
 
     def __bool__(self) -> bool:

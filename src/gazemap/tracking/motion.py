@@ -41,6 +41,8 @@ class MotionGate:
         return float(cv2.absdiff(self.small, since).mean()) > level
 
     def update(self, gray: NDArray[np.uint8]) -> None:
+        """Take the next frame: its sharpness, its quarter-size view, and the view's motion
+        into it (the median flow of a grid of points, added to ``total``)."""
         small = gray
         while small.shape[1] >= 2 * self._size[0] and small.shape[0] >= 2 * self._size[1]:
             small = cv2.resize(small, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)

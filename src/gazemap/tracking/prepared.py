@@ -20,6 +20,8 @@ Array = NDArray[np.floating]
 
 @dataclass
 class PreparedReference:
+    """A reference made ready once for every frame: its SIFT and ORB indexes, the outline and
+    corners of the part that matters, and its pyramid."""
     reference: Reference
     index: ReferenceIndex
     orb: OrbIndex

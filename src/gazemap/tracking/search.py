@@ -32,6 +32,7 @@ class FrameFeatures:
 
     @property
     def gaze(self) -> Array | None:
+        """The frame's gaze point (raw px), or None where it has none."""
         return self._gaze
 
     def orb(self) -> tuple[Array, NDArray[np.float32]]:
@@ -85,6 +86,7 @@ def register_in_region(ctx: Context, ref: PreparedReference, s: RefState, gray: 
 
 def register(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
              feats: Features) -> Estimate:
+    """Register the reference from the frame's SIFT features ``feats`` (:func:`accept`)."""
     q, t = ref.index.match(feats, ctx.cfg.ratio)
     return accept(ctx, ref, s, gray, feats.points[q], ref.index.features.points[t])
 
@@ -112,6 +114,10 @@ def accept(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
 
 
 def search_due(ctx: Context, chunk: ChunkState, s: RefState) -> bool:
+    """Whether a reference that is not located is searched for in this frame: not before
+    ``search_interval`` frames since the last search (one where the view has sharpened),
+    then where the view has moved, sharpened or changed, or after ``search_max_interval``
+    frames."""
     cfg = ctx.cfg
     sharper = chunk.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
     if s.since_search < (1 if sharper else cfg.search_interval):
@@ -123,6 +129,9 @@ def search_due(ctx: Context, chunk: ChunkState, s: RefState) -> bool:
 
 def search_reference(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,
                      gray: NDArray[np.uint8], search: FrameFeatures) -> Estimate:
+    """Search the frame for a reference that is not located: ORB over the whole frame, then
+    SIFT where it was lost (until the view moves on), then SIFT and the whole picture around
+    the gaze."""
     pts, signs = search.orb()
     q, t = ref.orb.match(signs, ctx.cfg.orb_ratio)
     est = accept(ctx, ref, s, gray, pts[q], ref.orb.points[t])

@@ -108,6 +108,7 @@ class RefState:
         return Saved(self.ref_from_undistorted, self.raw, self.ref, self.velocity)
 
     def restore(self, saved: Saved) -> None:
+        """Put back the homography and tracked points kept by :meth:`saved`."""
         self.ref_from_undistorted, self.raw, self.ref, self.velocity = saved
 
 
@@ -126,6 +127,7 @@ class ChunkState:
 
     @classmethod
     def new(cls, ctx: Context) -> ChunkState:
+        """A chunk's fresh state: a new motion gate and histories as long as the backfill."""
         keep = ctx.cfg.backfill_frames + 1
         return cls(MotionGate(ctx.camera.width, ctx.camera.height), deque(maxlen=keep), deque(maxlen=keep))
 

@@ -37,6 +37,8 @@ class Warped(NamedTuple):
 
 
 def outline_raw(ctx: Context, ref: PreparedReference, h: Array) -> Array:
+    """The reference's outline in raw frame pixels, where ``h`` (``ref_from_undistorted``) puts
+    it."""
     return raw_of(ctx, h, ref.outline)
 
 
@@ -47,6 +49,9 @@ def raw_of(ctx: Context, h: Array, ref_xy: Array) -> Array:
 
 def region_box(ctx: Context, ref: PreparedReference, h: Array, pad: float) -> tuple[int, int, int,
                int] | None:
+    """The raw frame box (x0, y0, x1, y1) around the reference where ``h`` puts it, widened by
+    ``pad`` of its size on every side and cut to the frame; None where less than 16 px of it
+    is in view."""
     raw = outline_raw(ctx, ref, h)
     raw = raw[np.isfinite(raw).all(axis=1)]
     if len(raw) < 3:

@@ -67,6 +67,7 @@ class FrameSource:
         self.scrub = ScrubCopy(rec.video_path, scrub_folder, rec.frame_count) if scrub_folder else None
 
     def close(self) -> None:
+        """Stop making the scrubbing copy and close the decoders."""
         if self.scrub is not None:
             self.scrub.close()
         with self.lock:

@@ -23,6 +23,8 @@ __all__ = ["Job", "Jobs"]
 
 @dataclass
 class Job:
+    """A mapping run in the background for the page: its state, progress, message and a cancel
+    flag."""
     id: str
     recording: str
     state: str = "running"
@@ -34,6 +36,8 @@ class Job:
     cancel: threading.Event = field(default_factory=threading.Event)
 
     def view(self) -> dict[str, Any]:
+        """The job as the page shows it: state, frames done, frames per second and seconds
+        left."""
         elapsed = max(time.perf_counter() - self.started, 1e-9)
         rate = self.done / elapsed
         left = (self.total - self.done) / rate if rate > 0 and self.total else None
@@ -43,6 +47,7 @@ class Job:
 
 
 class Jobs:
+    """The workbench's background jobs, at most one running per recording."""
     def __init__(self) -> None:
         self.jobs: dict[str, Job] = {}
         self.lock = threading.Lock()
@@ -69,6 +74,7 @@ class Jobs:
             job.state, job.message = "failed", f"{type(exc).__name__}: {exc}"
 
     def get(self, jid: str) -> Job:
+        """The job with id ``jid`` (KeyError where there is none)."""
         return self.jobs[jid]
 
 

@@ -49,16 +49,20 @@ class Project:
             self.data = data
 
     def save(self) -> None:
+        """Write the project file, through a temporary name."""
         with self.lock, owned_file(self.path, "ui") as tmp:
             tmp.write_text(json.dumps(self.data, indent=1) + "\n")
 
     def recording(self, rid: str) -> dict[str, Any]:
+        """The project's entry of recording ``rid`` (KeyError where there is none)."""
         for rec in self.data["recordings"]:
             if rec["id"] == rid:
                 return rec
         raise KeyError(rid)
 
     def add_recording(self, path: Path, fmt: str | None) -> dict[str, Any]:
+        """Add the recording at ``path`` (read as format ``fmt``, None: found out) under a name
+        of its own, and save; one added before is returned as it is."""
         with self.lock:
             for rec in self.data["recordings"]:
                 if rec["path"] == str(path):
@@ -76,11 +80,14 @@ class Project:
             return rec
 
     def remove_recording(self, rid: str) -> None:
+        """Take recording ``rid`` out of the project (its files stay), and save."""
         with self.lock:
             self.data["recordings"] = [r for r in self.data["recordings"] if r["id"] != rid]
             self.save()
 
     def add_reference(self, rid: str, entry: dict[str, Any]) -> dict[str, Any]:
+        """Add a reference (a photo or one keyframe, never both) to recording ``rid``, and
+        save; a second of the same name is refused."""
         with self.lock:
             rec = self.recording(rid)
             kinds = {r["kind"] for r in rec["references"]}
@@ -96,6 +103,7 @@ class Project:
             return entry
 
     def remove_reference(self, rid: str, name: str) -> None:
+        """Take reference ``name`` and its AOIs out of recording ``rid``, and save."""
         with self.lock:
             rec = self.recording(rid)
             rec["references"] = [r for r in rec["references"] if r["name"] != name]
@@ -103,6 +111,7 @@ class Project:
             self.save()
 
     def set_aois(self, rid: str, reference: str, aois: list[dict[str, Any]]) -> None:
+        """Set the AOIs of ``reference`` of recording ``rid``, and save."""
         with self.lock:
             rec = self.recording(rid)
             if not any(r["name"] == reference for r in rec["references"]):
@@ -111,11 +120,13 @@ class Project:
             self.save()
 
     def set_view(self, view: dict[str, Any]) -> None:
+        """Keep what the page was showing (recording, frame, panel), and save."""
         with self.lock:
             self.data["view"] = view
             self.save()
 
     def output(self, rid: str) -> Path:
+        """The output folder of recording ``rid``, inside the project's folder."""
         return self.folder / self.recording(rid)["output"]
 
 

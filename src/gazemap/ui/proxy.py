@@ -60,6 +60,8 @@ class ScrubCopy:
         self._thread.start()
 
     def status(self) -> dict[str, Any]:
+        """The copy's state (making, ready, failed or not needed), frames done and to do, and
+        its error."""
         return {"state": self.state, "done": self.done, "total": self.total, "error": self.error}
 
     def reader(self) -> VideoReader | None:

@@ -16,6 +16,8 @@ class OutsideError(Exception):
 
 
 class Sandbox:
+    """The folders the workbench may read and write: every path asked for is resolved and
+    refused where it leads outside them (``..``, symbolic links)."""
     def __init__(self, roots: list[Path]):
         if not roots:
             raise ValueError("at least one folder is needed")

@@ -38,6 +38,8 @@ def _error(status: int, message: str) -> JSONResponse:
 
 
 def create_app(folders: list[Path], token: str) -> FastAPI:
+    """The workbench's web app over ``folders``: the page, its JSON endpoints and the frames,
+    every request refused without ``token``."""
     bench = Workbench(folders)
 
     @contextlib.asynccontextmanager
@@ -68,6 +70,7 @@ def create_app(folders: list[Path], token: str) -> FastAPI:
                       include_in_schema=False)
     _project_routes(app, bench)
     _recording_routes(app, bench)
+    _reference_routes(app, bench)
     _result_routes(app, bench)
     return app
 
@@ -150,6 +153,22 @@ def _recording_routes(app: FastAPI, bench: Workbench) -> None:
     def gaze(rid: str, first: int, stop: int) -> list:
         return bench.gaze(rid, first, stop)
 
+    @app.put("/api/recordings/{rid}/settings", summary="Mapping settings: occlusion auto or off")
+    def settings(rid: str, body: dict = Body(...)) -> dict:
+        occlusion = body.get("occlusion", "auto")
+        if occlusion not in ("auto", "off"):
+            raise GazemapError("occlusion is auto or off")
+        with bench.project.lock:
+            bench.project.recording(rid)["occlusion"] = occlusion
+            bench.project.save()
+        return {"ok": True}
+
+    @app.post("/api/recordings/{rid}/run", summary="Map the recording in the background: a job")
+    def run(rid: str) -> dict:
+        return bench.run(rid).view()
+
+
+def _reference_routes(app: FastAPI, bench: Workbench) -> None:
     @app.post("/api/recordings/{rid}/references",
               summary="Add a reference photo: JSON {path}, or the image itself with ?filename=")
     async def add_reference(rid: str, request: Request, filename: str = "") -> dict:
@@ -184,20 +203,6 @@ def _recording_routes(app: FastAPI, bench: Workbench) -> None:
               summary="Copy a reference's AOIs to the same-named reference of other recordings")
     def copy_aois(rid: str, reference: str, body: dict = Body(...)) -> dict:
         return {"copied": bench.copy_aois(rid, reference, list(body.get("to", [])))}
-
-    @app.put("/api/recordings/{rid}/settings", summary="Mapping settings: occlusion auto or off")
-    def settings(rid: str, body: dict = Body(...)) -> dict:
-        occlusion = body.get("occlusion", "auto")
-        if occlusion not in ("auto", "off"):
-            raise GazemapError("occlusion is auto or off")
-        with bench.project.lock:
-            bench.project.recording(rid)["occlusion"] = occlusion
-            bench.project.save()
-        return {"ok": True}
-
-    @app.post("/api/recordings/{rid}/run", summary="Map the recording in the background: a job")
-    def run(rid: str) -> dict:
-        return bench.run(rid).view()
 
 
 def _result_routes(app: FastAPI, bench: Workbench) -> None:

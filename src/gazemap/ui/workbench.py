@@ -29,6 +29,9 @@ MAX_UPLOAD = 40 * 2**20
 
 
 class Workbench:
+    """What the web app does, as a library: the project's recordings, references, AOIs, runs
+    and results, inside the folders it was given; every endpoint of the server calls one of
+    these."""
     def __init__(self, folders: list[Path]):
         self.sandbox = Sandbox(folders)
         self.project = Project(self.sandbox.roots[0])
@@ -38,9 +41,11 @@ class Workbench:
 
     # ------------------------------------------------------------------ recordings
     def recording(self, rid: str) -> Recording:
+        """Recording ``rid``, opened once and kept."""
         return self._source(rid)[0]
 
     def frames(self, rid: str) -> FrameSource:
+        """The frame source of recording ``rid`` (exact frames and their JPEGs)."""
         return self._source(rid)[1]
 
     def _source(self, rid: str) -> tuple[Recording, FrameSource]:
@@ -61,6 +66,8 @@ class Workbench:
             frames.close()
 
     def add_recording(self, path: str, fmt: str | None = None) -> dict[str, Any]:
+        """Add the recording at ``path`` (inside the opened folders) after reading it once, so
+        that an unreadable one is refused with its reason."""
         from ..readers import open_recording
 
         folder = self.sandbox.resolve(path)
@@ -68,6 +75,9 @@ class Workbench:
         return self.project.add_recording(folder, fmt)
 
     def info(self, rid: str) -> dict[str, Any]:
+        """What the page shows of recording ``rid``: the summary of ``gazemap info`` with its
+        problems, its size, frame rate and frame times (s from the first frame), and the
+        scrubbing copy's state."""
         rec = self.recording(rid)
         summary, problems = describe(rec)
         t0 = float(rec.frame_times[0])
@@ -115,6 +125,7 @@ class Workbench:
         return self.project.add_reference(rid, {"name": name, "kind": "photo", "path": str(source)})
 
     def add_keyframe(self, rid: str, frame: int) -> dict[str, Any]:
+        """Take frame ``frame`` of recording ``rid`` as its keyframe (the frame undistorted)."""
         rec = self.recording(rid)
         if not 0 <= frame < rec.frame_count:
             raise ConfigError(f"frame {frame} is outside the video (0..{rec.frame_count - 1})")
@@ -122,6 +133,8 @@ class Workbench:
                                                 "frame": int(frame)})
 
     def reference_png(self, rid: str, name: str) -> bytes:
+        """The image of reference ``name`` of recording ``rid`` as PNG: the photo, or the
+        keyframe undistorted."""
         entry = self._reference_entry(rid, name)
         if entry["kind"] == "keyframe":
             image = self.frames(rid).image(entry["frame"], undistorted=True)
@@ -139,6 +152,8 @@ class Workbench:
         raise KeyError(name)
 
     def set_aois(self, rid: str, reference: str, aois: list[dict[str, Any]]) -> None:
+        """Set the AOIs of ``reference`` of recording ``rid``, each a name and four corners,
+        names distinct."""
         checked = []
         for a in aois:
             corners = np.asarray(a.get("corners", []), np.float64)
@@ -162,6 +177,7 @@ class Workbench:
 
     # ------------------------------------------------------------------ mapping
     def run(self, rid: str) -> Job:
+        """Start mapping recording ``rid`` in the background; the job reports its progress."""
         entry = self.project.recording(rid)
         if not entry["references"]:
             raise ConfigError("add a reference photo or take a keyframe first")

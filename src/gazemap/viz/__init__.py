@@ -29,6 +29,7 @@ __all__ = ["HeatmapConfig", "density", "sample_density", "fixation_density", "re
 
 
 def write_png(image: np.ndarray, path: Path) -> Path:
+    """Write ``image`` to ``path`` as PNG, through a temporary name."""
     with owned_file(Path(path), "viz", ".part.png") as tmp:
         if not cv2.imwrite(str(tmp), image):
             raise OSError(f"could not write {path}")

@@ -68,6 +68,8 @@ def _draw_past(img: NDArray[np.uint8], age: int, k_from_j: Array, rect: Array,
 
 def write_chain_video(result: MappingResult, rec: Recording, path: Path,
                       progress: Callable[[int, int], None] | None = None) -> Path:
+    """The chain method's tracking video: each undistorted frame with the keyframe's central
+    rectangle and ROIs carried into it, and the gaze."""
     if result.run.get("method") != "chain":
         raise ConfigError("the tracking visualization is for mappings made with --method chain")
     name = result.references[0].name

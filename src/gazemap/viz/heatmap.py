@@ -26,12 +26,14 @@ Image = NDArray[np.uint8]
 
 @dataclass(frozen=True)
 class HeatmapConfig:
+    """The settings of heatmaps: the spread of each sample's mark and the overlay's opacity."""
     sigma_px: float | None = None
     """Gaussian standard deviation in reference pixels (None: 2 % of the width)."""
     alpha: float = 0.6
     """Opacity of the colour overlay where the density peaks (0..1)."""
 
     def sigma(self, width: int) -> float:
+        """The Gaussian's standard deviation on a reference ``width`` px wide (px)."""
         return float(self.sigma_px) if self.sigma_px else max(1.0, 0.02 * width)
 
 
@@ -70,6 +72,8 @@ def sample_density(gaze: pd.DataFrame, reference: str, size: tuple[int, int], si
 
 def fixation_density(fixations: pd.DataFrame, reference: str, size: tuple[int, int],
                      sigma: float) -> Array:
+    """Density of the fixations on ``reference`` (an image of ``size``), each weighed by its
+    duration, spread by a Gaussian of ``sigma`` px."""
     f = fixations[fixations["reference"] == reference]
     return density(f[["ref_x", "ref_y"]].to_numpy(np.float64), f["duration"].to_numpy(np.float64),
                    size, sigma)

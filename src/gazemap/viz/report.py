@@ -38,6 +38,7 @@ margin-right:.3em;vertical-align:middle}"""
 
 
 def png_uri(img: NDArray[np.uint8], max_side: int = 800) -> str:
+    """``img`` as a PNG data URI, reduced to at most ``max_side`` px."""
     scale = min(1.0, max_side / max(img.shape[:2]))
     if scale < 1:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
@@ -186,6 +187,8 @@ def _heatmaps(result: MappingResult, analysis: Analysis, config: HeatmapConfig) 
 
 def report_html(result: MappingResult, analysis: Analysis,
                 config: HeatmapConfig = HeatmapConfig()) -> str:
+    """The report as one HTML page: summary, mapping quality, AOI metrics, the timeline,
+    heatmaps and scanpaths."""
     sections = [("summary", "Summary", _summary(result)),
                 ("quality", "Mapping quality", _quality(result)),
                 ("metrics", "AOI metrics", html_table(analysis.aoi_metrics)),
@@ -199,6 +202,7 @@ def report_html(result: MappingResult, analysis: Analysis,
 
 def write_report(result: MappingResult, analysis: Analysis, path: Path,
                  config: HeatmapConfig = HeatmapConfig()) -> Path:
+    """Write the report (:func:`report_html`) to ``path``, through a temporary name."""
     with owned_file(Path(path), "report") as tmp:
         tmp.write_text(report_html(result, analysis, config), encoding="utf-8")
     return Path(path)
