@@ -17,9 +17,9 @@ def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ref, *_seen(ref)
 
 
-@pytest.mark.parametrize("inner_share, inner_shift, score", [(0.0, 0.0, 0.520), (0.5, 0.0, 0.199),
-                                                           (0.5, 0.0025, 0.290)])
-def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inner_share, inner_shift,
+@pytest.mark.parametrize("inner_share, inner_shift_px, score", [(0.0, 0.0, 0.520), (0.5, 0.0, 0.199),
+                                                              (0.5, 3.2, 0.290)])
+def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inner_share, inner_shift_px,
                                                                               score):
     """A flat disk of 10 px radius covers the gaze point; the compared patch is 32 px
     (2.5 % of 1280) to either side.  The whole patch still mostly shows the picture
@@ -29,7 +29,7 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
     ref, gray, ref_from_frame = _scene()
     cv2.circle(gray, (600, 350), 10, 200, -1)
     camera = CameraModel.ideal(1280, 720)
-    config = OcclusionConfig(inner_share=inner_share, inner_shift=inner_shift)
+    config = OcclusionConfig(inner_share=inner_share, inner_shift_px=inner_shift_px)
     gaze = np.array([[600.0, 350.0], [500.0, 300.0]])
     s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
                      camera.undistorted_camera_matrix(), gaze, config)
@@ -38,9 +38,9 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
     assert s[1] == pytest.approx(1.0, abs=1e-4)
 
 
-@pytest.mark.parametrize("inner_share, inner_shift, hidden", [(0.0, 0.0, 0), (0.5, 0.0, 15),
-                                                            (0.5, 0.0025, 0)])
-def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inner_share, inner_shift,
+@pytest.mark.parametrize("inner_share, inner_shift_px, hidden", [(0.0, 0.0, 0), (0.5, 0.0, 15),
+                                                               (0.5, 3.2, 0)])
+def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inner_share, inner_shift_px,
                                                                             hidden):
     """The reference's position is 4 px off at 200 gaze points on the picture.  The whole
     patch still matches everywhere; the inner patch alone would call 15 of them hidden;
@@ -50,7 +50,7 @@ def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inne
     rng = np.random.default_rng(1)
     gaze = np.column_stack([rng.uniform(350, 850, 200), rng.uniform(200, 500, 200)])
     camera = CameraModel.ideal(1280, 720)
-    config = OcclusionConfig(inner_share=inner_share, inner_shift=inner_shift)
+    config = OcclusionConfig(inner_share=inner_share, inner_shift_px=inner_shift_px)
     s = patch_scores(gray, ReferencePyramid(ref), off, camera, camera.undistorted_camera_matrix(),
                      gaze, config)
     assert int(np.sum(s < config.threshold)) == hidden
@@ -129,7 +129,7 @@ def test_picture_seen_through_motion_blur_is_scored_against_the_smeared_referenc
     assert patch_scores(*args, config, motion=np.array([72.0, 0.0])) == pytest.approx([0.999, 0.999, 0.998],
                                                                                       abs=0.005)
     assert patch_scores(*args, config, motion=np.array([0.0, 72.0])).tolist() == sharp.tolist()
-    assert patch_scores(*args, OcclusionConfig(blur_shares=()), motion=np.array([72.0, 0.0])).tolist() == \
+    assert patch_scores(*args, OcclusionConfig(), motion=np.array([72.0, 0.0]), blur_shares=()).tolist() == \
         sharp.tolist()
 
 

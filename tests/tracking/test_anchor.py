@@ -164,7 +164,7 @@ def test_a_picture_tracked_into_a_fast_turn_is_aligned_in_the_smeared_frame(monk
                                                                              outcome):
     """In a fast turn the tracked points run low (14, under ``min_tracked``) and their
     homography drifts (here 3 px off in the frame); keypoints fail on the smear.  Where the
-    view moves by ``whole_min_motion`` or more per frame, the reference is aligned in the
+    view moves by ``whole_min_motion_px`` or more per frame, the reference is aligned in the
     smeared frame from the tracked homography: back at its true pose, with fresh points.
     In a slower view its blocks put it back (:func:`~gazemap.tracking.coast.coast`);
     without them the tracked points carry on as they are."""

@@ -98,7 +98,7 @@ def test_frames_tracked_between_registrations_are_settled_back(start):
 def test_frames_are_not_settled_back_where_tracking_agreed_or_nothing_anchors_them(case):
     """Tracking put frame 5 where its registration did (within ``settle_min_px``), the
     frames before were found without a registration to start from, or the view moved less
-    than ``settle_min_motion`` a frame (no smear for points to slide in): nothing is moved."""
+    than ``settle_min_motion_px`` a frame (no smear for points to slide in): nothing is moved."""
     ctx, chunk, prepared, state, history, hs, st, _ = settle_scene(0, 30.0 if case == "slow view" else 40.0)
     if case == "agreed":
         shift = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])

@@ -113,7 +113,7 @@ def test_a_smeared_picture_of_alike_blobs_is_found_as_a_whole(picture):
 @pytest.mark.parametrize("step, searched", [(-27.0, True), (-6.0, False)])
 def test_the_whole_picture_search_is_made_only_in_a_smeared_view(monkeypatch, step, searched):
     """In a sharp view SIFT finds what can be found; the costlier whole-picture search is
-    made where the view moves by ``whole_min_motion`` or more per frame."""
+    made where the view moves by ``whole_min_motion_px`` or more per frame."""
     ctx, chunk, prepared, gray, _, gaze = blob_context(True, step)
     calls = []
     monkeypatch.setattr(search, "find_whole", lambda *a: calls.append(a) or Estimate(None, 0, 0, "x"))
@@ -126,7 +126,7 @@ def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monk
     """A reference lost while followed (someone stepped in front of it) is searched for with
     SIFT in the region where it was, where the whole-frame search misses it (a small
     picture among many): found there at its true pose once it is in view again, until the
-    view has moved ``lost_motion`` of its width or more since."""
+    view has moved ``lost_motion_px`` or more since."""
     ctx, prepared = texture_context()
     gray = render(noise_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
     chunk = followed_chunk(ctx, gray)

@@ -139,20 +139,20 @@ def _off(h: np.ndarray, truth: np.ndarray) -> float:
     return float(np.linalg.norm(apply(h, seen[in_view]) - ref_xy[in_view], axis=1).max())
 
 
-@pytest.mark.parametrize("turn_min_motion, turn_fallback_motion, at, filled", [
-    (0.035, 0.02, (1000, 450), [3, 2, 1, 0]),  # in view all the way back
-    (1.0, 1.0, (1000, 450), []),  # the turn not used: nothing else holds in the smear
-    (1.0, 0.02, (1000, 450), [3, 2, 1, 0]),  # a slower view: the turn where all else fails
-    (0.035, 0.02, (100, 450), [3, 2, 1]),  # frame 0 shows a sliver: 10 of the 100 points
+@pytest.mark.parametrize("turn_min_motion_px, turn_fallback_motion_px, at, filled", [
+    (44.8, 25.6, (1000, 450), [3, 2, 1, 0]),  # in view all the way back
+    (1280.0, 1280.0, (1000, 450), []),  # the turn not used: nothing else holds in the smear
+    (1280.0, 25.6, (1000, 450), [3, 2, 1, 0]),  # a slower view: the turn where all else fails
+    (44.8, 25.6, (100, 450), [3, 2, 1]),  # frame 0 shows a sliver: 10 of the 100 points
 ])
 def test_backfill_places_the_picture_by_the_view_turn_through_a_fast_turn(
-        monkeypatch, turn_min_motion, turn_fallback_motion, at, filled):
+        monkeypatch, turn_min_motion_px, turn_fallback_motion_px, at, filled):
     """A picture found in frame 4 after a fast turn: its own points are lost in the
     smear (tracking fails, and so does aligning it from where they put it), but the
     turn of the whole view places it in the frames before at its true pose, back until
     the turn carries it out of view."""
-    cfg = TrackerConfig(turn_min_motion=turn_min_motion, turn_fallback_motion=turn_fallback_motion,
-                        coast=False)
+    cfg = TrackerConfig(turn_min_motion_px=turn_min_motion_px,
+                        turn_fallback_motion_px=turn_fallback_motion_px, coast=False)
     done, hs, st, truth = _turning_backfill(monkeypatch, cfg, at, lambda state, j, truth: 0)
     assert done == filled
     assert (st[:4] == TRACKED).sum() == len(filled)

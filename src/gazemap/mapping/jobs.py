@@ -306,7 +306,8 @@ class Job:
             on = inside(apply(h, self.gaze_und[idx]), ref.reference.size)
             if on.any():
                 s = patch_scores(gray, self.pyramids[name], h, self.rec.camera, self.p,
-                                 g.xy[idx[on]], self.cfg.occlusion, motion)
+                                 g.xy[idx[on]], self.cfg.occlusion, motion,
+                                 self.cfg.tracker.blur_shares)
                 scores[name].append((idx[on], s))
 
 

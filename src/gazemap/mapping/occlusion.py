@@ -30,29 +30,32 @@ from numpy.typing import NDArray
 from .._imaging import sample_points
 from ..camera import CameraModel
 from ..geometry import apply
+from ..tracking.config import TrackerConfig
 from .aoi import AOI
 
 __all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "patch_scores"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
+_BLUR_SHARES = TrackerConfig().blur_shares
 
 
 @dataclass(frozen=True)
 class OcclusionConfig:
     """The settings of the occlusion check: how the frame around each gaze sample is compared
-    with the reference there (:func:`patch_scores`), each with its unit."""
-    radius: float = 0.025
-    """Half-size of the compared patch, as share of the frame width (share); samples are
-    weighted by a Gaussian of half that radius around the gaze point."""
+    with the reference there (:func:`patch_scores`), each with its unit (lengths in the
+    view in px@1280, as :mod:`gazemap.tracking.config` says)."""
+    radius_px: float = 32.0
+    """Half-size of the compared patch (px@1280); samples are weighted by a Gaussian of
+    half that radius around the gaze point."""
     inner_share: float = 0.5
     """A second, smaller patch of this share of the radius must correlate too; the lower
     of the two scores counts, so a person covering the gaze point while the larger patch
     still shows the picture beside them is caught (share; 0 = larger patch only)."""
-    inner_shift: float = 0.0025
+    inner_shift_px: float = 3.2
     """Where the inner patch correlates below the threshold, its frame patch is also taken
     this far off the reference's in each direction (3 x 3 offsets) and the best counts: a
     slightly misregistered picture matches at one of them, something in front at none
-    (share of the frame width; 0 = no offsets)."""
+    (px@1280; 0 = no offsets)."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -64,8 +67,8 @@ class OcclusionConfig:
     edge_below: float = 0.8
     """Patches scoring below this are tried for an outline of something in front (NCC;
     -1 = never)."""
-    edge_radius: float = 0.015625
-    """Half-size of the patch split by straight lines (share of the frame width)."""
+    edge_radius_px: float = 20.0
+    """Half-size of the patch split by straight lines (px@1280; 0 = no split)."""
     edge_grid: int = 41
     """Samples per side of that patch (count); lines are one sample step apart."""
     edge_angles: int = 24
@@ -76,11 +79,6 @@ class OcclusionConfig:
     """The split is taken where the residual of the reference fitted to the picture's side
     (positively correlated) plus the other side's variance is below this share of the
     residual of the reference fitted to the whole patch (share)."""
-    blur_shares: tuple[float, ...] = (0.33, 0.66)
-    """Where a patch scores below the threshold while the view moves, the reference is
-    smeared along the view's motion between frames by each of these shares of it (the
-    exposure as a share of the frame interval) and scored again; the best counts (shares;
-    () = never)."""
     blur_min: float = 0.7
     """A smeared reference's score counts only from this on (NCC).  Smearing smooths the
     reference, and something smooth in front (a person's coat) correlates with a smoothed
@@ -88,7 +86,7 @@ class OcclusionConfig:
     0.74-0.99 against the smeared reference on the synthetic clips, people in front
     mostly below 0.55."""
     blur_min_px: float = 1.5
-    """Smears shorter than this are not tried (frame px)."""
+    """Smears shorter than this are not tried (px@1280)."""
 
 
 class ReferencePyramid:
@@ -111,16 +109,20 @@ class ReferencePyramid:
 
 def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
                  camera: CameraModel, p: Array, gaze_raw: Array,
-                 config: OcclusionConfig = OcclusionConfig(), motion: Array | None = None) -> Array:
+                 config: OcclusionConfig = OcclusionConfig(), motion: Array | None = None,
+                 blur_shares: tuple[float, ...] = _BLUR_SHARES) -> Array:
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
 
-    The lower of the scores of a patch of ``radius`` and one of ``inner_share`` of it (the
-    latter, where below the threshold, the best over frame patches ``inner_shift`` off).
+    The lower of the scores of a patch of ``radius_px`` and one of ``inner_share`` of it
+    (the latter, where below the threshold, the best over frame patches ``inner_shift_px``
+    off).
     Where that is below ``edge_below`` and an outline of something in front splits the
     patch around the gaze point, 1 if the gaze point is on the picture's side, else 0.
     With ``motion`` (the view's motion between frames, raw px, a vector), scores below the
-    threshold are taken again with the reference smeared by each of ``blur_shares`` of it;
-    the best of those counts where it reaches ``blur_min``."""
+    threshold are taken again with the reference smeared by each of ``blur_shares`` of it
+    (the exposure as a share of the frame interval: ``TrackerConfig.blur_shares``, which
+    the tracker's alignments of smeared frames take too; () = never); the best of those
+    counts where it reaches ``blur_min``."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
     args = (frame.astype(np.float32), ref, ref_from_undistorted, camera, p)
@@ -128,9 +130,9 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     if motion is None or not (low := np.nonzero(score < config.threshold)[0]).size:
         return score
     smeared = np.full(len(low), -np.inf)
-    for share in config.blur_shares:
+    for share in blur_shares:
         smear = share * np.asarray(motion, np.float64)
-        if np.hypot(*smear) >= config.blur_min_px:
+        if np.hypot(*smear) >= config.blur_min_px * (camera.width / 1280.0):
             smeared = np.maximum(smeared, _scores(args, gaze_raw[low], config, smear))
     score[low] = np.where(smeared >= config.blur_min, smeared, score[low])
     return score
@@ -148,12 +150,12 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
     """:func:`patch_scores` without the second look through motion blur; with ``smear``
     (raw px, a vector) the reference smeared along it and no split along an outline."""
     camera = args[3]  # args: frame, reference pyramid, ref_from_undistorted, camera, p
-    r = config.radius * camera.width
+    r = config.radius_px * (camera.width / 1280.0)
     score = _scores_at(*args, gaze_raw, r, config, smear=smear)
     if config.inner_share > 0:
         r_in = config.inner_share * r
         inner = _scores_at(*args, gaze_raw, r_in, config, smear=smear)
-        d = config.inner_shift * camera.width
+        d = config.inner_shift_px * (camera.width / 1280.0)
         if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
             # the centred place is scored again with the others: the reference's pyramid
             # level follows the scale of the samples scored together
@@ -162,7 +164,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
         score = np.minimum(score, inner)
     if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
         return score
-    if config.edge_radius > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
+    if config.edge_radius_px > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
         side = _edge_sides(*args, gaze_raw[doubt], config)
         split = np.isfinite(side)
         score[doubt[split]] = side[split]
@@ -217,8 +219,8 @@ def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camer
 
 def _edge_sides(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
                 camera: CameraModel, p: Array, gaze_raw: Array, config: OcclusionConfig) -> Array:
-    """``edge_sides`` of the patches of ``edge_radius`` around each gaze point."""
-    r = config.edge_radius * camera.width
+    """``edge_sides`` of the patches of ``edge_radius_px`` around each gaze point."""
+    r = config.edge_radius_px * (camera.width / 1280.0)
     raw, _, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
                                           config.edge_grid)
     frame_vals = sample_points(frame, raw[:, 0], raw[:, 1], border=np.nan).reshape(len(gaze_raw), -1)

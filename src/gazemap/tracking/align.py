@@ -36,9 +36,10 @@ def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
     if view is None:
         return False
     (x0, y0), crop, warped, inside, mx, my = view
-    warped, inside = smear_along(warped, inside, blur)
+    warped, inside = smear_along(warped, inside, blur, ctx.cfg.min_smear_px)
     sel = inside > 0
-    if blur is not None and np.hypot(*blur) >= 2.0 and np.count_nonzero(inside) < 400:
+    if (blur is not None and np.hypot(*blur) >= ctx.cfg.min_smear_px
+            and np.count_nonzero(inside) < ctx.cfg.min_view_pixels):
         return False
     warped = match_levels(warped, crop, sel)
     if blur is not None or dense_only:
@@ -108,7 +109,7 @@ def align_corners(ctx: Context, ref: PreparedReference, s: RefState, warped: NDA
     backward checked); the correspondences are adopted when they give a valid homography."""
     area = float(np.count_nonzero(inside))
     spacing = max(3.0, 0.5 * np.sqrt(area / ctx.cfg.track_points))
-    pts = cv2.goodFeaturesToTrack(warped, ctx.cfg.track_points, 0.005, spacing, mask=inside,
+    pts = cv2.goodFeaturesToTrack(warped, ctx.cfg.track_points, ctx.cfg.corner_quality, spacing, mask=inside,
                                   blockSize=5)
     if pts is None or len(pts) < ctx.cfg.min_inliers:
         return False
@@ -140,16 +141,18 @@ def refine_ecc(ctx: Context, ref: PreparedReference, s: RefState, warped: NDArra
 
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
               crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
-              mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int, iterations: int = 60,
+              mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int,
+              iterations: int | None = None,
               small: tuple[NDArray[np.uint8], Array] | None = None) -> tuple[Array, Array] | None:
     """ECC's alignment of the warped reference to the frame crop as correspondences
-    (raw frame pixels, reference pixels) on a 12 x 12 grid of it; None where it fails
+    (raw frame pixels, reference pixels) on a grid of it (``dense_grid`` a side); None where it fails
     or correlates below ``blur_min_correlation``.  With ``small`` (the mask of the
     crop reduced by :func:`reduced` and ``small_from_crop``), ``warped`` and ``crop``
     are the reduced images and the alignment is carried back to the crop's pixels."""
     mask, small_from_crop = small if small is not None else (inside, np.eye(3))
     warp = np.eye(3, dtype=np.float32)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
+    most = ctx.cfg.dense_iterations if iterations is None else iterations
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, most, 1e-5)
     try:
         cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, mask, 5)
     except cv2.error:
@@ -159,8 +162,9 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     warp = np.linalg.inv(small_from_crop) @ warp.astype(np.float64) @ small_from_crop
     hh, ww = inside.shape
     # on whole crop pixels, where the maps give each point's reference coordinates
-    gx, gy = np.meshgrid(np.linspace(0, ww - 1, 12).round().astype(int),
-                         np.linspace(0, hh - 1, 12).round().astype(int))
+    n = ctx.cfg.dense_grid
+    gx, gy = np.meshgrid(np.linspace(0, ww - 1, n).round().astype(int),
+                         np.linspace(0, hh - 1, n).round().astype(int))
     keep = inside[gy, gx].ravel() > 0
     cx, cy = gx.ravel()[keep], gy.ravel()[keep]
     if len(cx) < ctx.cfg.min_inliers:
@@ -242,9 +246,9 @@ def distinctness(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[n
     if view is None:
         return 0.0, 1.0
     _, crop, warped, inside, _, _ = view
-    warped, inside = smear_along(warped, inside, blur)
+    warped, inside = smear_along(warped, inside, blur, ctx.cfg.min_smear_px)
     ys, xs = np.nonzero(inside)
-    if len(xs) < 400:
+    if len(xs) < ctx.cfg.min_view_pixels:
         return 0.0, 1.0
     d = max(2, int(0.1 * min(np.ptp(xs), np.ptp(ys))))
     shifts = ((d, 0), (-d, 0), (0, d), (0, -d))

@@ -45,7 +45,7 @@ def backfill(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefStat
         before = back.saved()
         count = track(ctx, back, frames[-step], frames[-step - 1], ref) if len(back.raw) else 0
         turned = turned_back(ctx, chunk, ref, back, step, frames, later[0], j, before, count,
-                                   ctx.cfg.turn_min_motion)
+                                   ctx.cfg.turn_min_motion_px)
         if turned is None and count < ctx.cfg.min_tracked:
             tracked = back.saved()
             if realign(ctx, chunk, ref, back, frames[-step - 1], later, step):
@@ -58,7 +58,7 @@ def backfill(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefStat
                 back.restore(tracked)
             else:  # nothing else holds: the turn, in slower views too
                 turned = turned_back(ctx, chunk, ref, back, step, frames, later[0], j, before, 0,
-                                           ctx.cfg.turn_fallback_motion) or False
+                                           ctx.cfg.turn_fallback_motion_px) or False
         if turned is False:
             break
         if turned:
@@ -74,7 +74,7 @@ def turned_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, back: R
                 frames: list[NDArray[np.uint8]], h_next: Array, j: int,
                 before: Saved, count: int, least: float) -> bool | None:
     """Where the view turned into frame ``j`` of the chunk, ``step`` frames before the
-    newest, by ``least`` of its width or more, and tracking the reference's own points
+    newest, by ``least`` (px@1280) or more, and tracking the reference's own points
     into it (``count`` of them held; ``before``: the state before) failed or put it
     more than ``turn_agree_px`` off where the camera's turn from the frame after it
     puts it (:func:`~gazemap.tracking.turn.turn_between`), place it by that turn and
@@ -91,7 +91,7 @@ def turned_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, back: R
     if len(chunk.view_motion) <= step:
         return None
     motion = chunk.view_motion[-step]  # from this frame to the next
-    if np.hypot(*motion) < least * ctx.camera.width:
+    if np.hypot(*motion) < least * ctx.px:
         return None
     if j not in chunk.turns:
         chunk.turns[j] = turn_between(ctx.camera, ctx.p, frames[-step], frames[-step - 1], -motion,
@@ -118,7 +118,7 @@ def settle_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefS
                 history: deque[NDArray[np.uint8]], hs: Array, st: NDArray[np.int8]) -> list[int]:
     """Where the registration of frame ``k`` may find the reference off where its
     tracked points put it (they did by ``settle_min_px`` or more, or were lost) after
-    the view moved ``settle_min_motion`` or more in a frame, follow it back from there
+    the view moved ``settle_min_motion_px`` or more in a frame, follow it back from there
     through the frames tracked since the previous registration, and put each between
     its two estimates, the one followed back weighing ``d_fwd² / (d_fwd² + d_back²)``
     (d: frames from each registration): points followed from a registration through a
@@ -136,7 +136,7 @@ def settle_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefS
     if s.ref_from_undistorted is None or a < 0 or st[a] != REGISTERED or a == k - 1:
         return []
     motion = list(chunk.view_motion)[-(k - a):]
-    if max((np.hypot(*m) for m in motion), default=0.0) < cfg.settle_min_motion * ctx.camera.width:
+    if max((np.hypot(*m) for m in motion), default=0.0) < cfg.settle_min_motion_px * ctx.px:
         return []
     if (s.predicted is not None
             and disagreement(ctx, ref, s.predicted, s.ref_from_undistorted) < cfg.settle_min_px):

@@ -55,7 +55,7 @@ def coast(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.ui
             return False
         h, frame_xy, ref_xy, share, change = moved
         shares = (share,)
-        if change < cfg.coast_settled_px:
+        if change < cfg.coast_settled_px * ctx.px:
             break
     else:
         return False
@@ -86,12 +86,13 @@ def blocks_moved(ctx: Context, ref: PreparedReference, gray: NDArray[np.uint8], 
     reach = max(2, int(round(cfg.coast_reach_px * ctx.px)))
     block = max(8, int(round(cfg.coast_block_px * ctx.px)))
     for share in shares:
-        smeared, mask = smear_along(warped, inside, motion * share)
+        smeared, mask = smear_along(warped, inside, motion * share, cfg.min_smear_px)
         if not mask.any():  # a small picture, eroded away by a long smear: no block to match
             continue
         smeared = match_levels(smeared, crop, mask > 0)
         shifts = block_shifts(smeared, mask, gray, (x0, y0), block, reach, cfg.coast_min_texture)
-        agree, moved = agreeing(shifts, cfg.coast_min_score, cfg.coast_agree_px, cfg.coast_affine_blocks)
+        agree, moved = agreeing(shifts, cfg.coast_min_score, cfg.coast_agree_px * ctx.px,
+                                cfg.coast_affine_blocks)
         n = int(agree.sum())
         if n >= max(cfg.coast_min_blocks, cfg.coast_min_share * len(shifts)):
             break

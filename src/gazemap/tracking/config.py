@@ -1,4 +1,16 @@
-"""Every threshold of the default mapping method, in one place, with units and reasons."""
+"""Every threshold of the default mapping method, in one place, with units and reasons.
+
+Units, one per kind, named in each setting's docstring:
+
+- lengths in the scene view (where a picture is, how large it looks, how far the view
+  moves, how far a point may be off): **px@1280**, pixels of a view 1280 px wide, scaled
+  by the video's width / 1280 (``Context.px``), so that a setting covers the same share
+  of the view at every resolution;
+- sizes of image filters on the image they run on (the Lucas-Kanade window, a blur's
+  sigma, a crop's pixel count): **image px**;
+- lengths on a reference: **reference px**;
+- time: **frames**; grey levels 0-255; correlations -1..1; shares 0..1; counts.
+"""
 
 from __future__ import annotations
 
@@ -12,226 +24,236 @@ __all__ = ["TrackerConfig"]
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    # --- keypoints and matching -------------------------------------------------
     """Every threshold of the default method's tracker (:mod:`gazemap.tracking.anchor`), each
-    with its unit."""
+    with its unit (see the module's docstring); the measurements behind the defaults are in
+    docs/decisions.md ("The figures behind the tracker's defaults")."""
+
+    # --- keypoints and matching -------------------------------------------------
     frame_features: int = 1500
     """SIFT keypoints detected per search image (count)."""
     reference_features: int = 4000
     """SIFT keypoints per reference image, computed once (count)."""
     reference_max_side: int = 1200
-    """References larger than this are reduced for feature extraction (px)."""
-    search_scale: float = 0.5
-    """Scale of the frame for whole-frame searches; SIFT at 640x360 costs a quarter (ratio)."""
+    """References larger than this are reduced for feature extraction (reference px)."""
     ratio: float = 0.8
     """Lowe's ratio test on RootSIFT distances (ratio)."""
     sift_contrast: float = 0.01
-    """SIFT contrast threshold, for references and searches alike; a quarter of Lowe's
-    0.04 keeps dark, flat and pale paintings: at 0.02 the walk_back scene's pale moon gave
-    95 keypoints and a window around the gaze on it 5-50, too few to register it at 48
-    degrees (seed 2 located 91.8 %, 98.0 % at 0.01) (ratio)."""
+    """SIFT contrast threshold, for references and searches alike: a quarter of Lowe's 0.04,
+    which keeps the keypoints of dark, flat and pale pictures (ratio)."""
     orb_features: int = 3000
-    """ORB keypoints per frame for the fast whole-frame search (count); 2000 made the walk
-    a quarter faster but lost the held-aside fast clip 2.5 % of its located samples."""
+    """ORB keypoints per frame for the fast whole-frame search (count)."""
     orb_reference_features: int = 3000
     """ORB keypoints per reference (count)."""
     orb_ratio: float = 0.8
     """Ratio test on ORB Hamming distances (ratio)."""
-    gaze_window: float = 0.2
-    """Side of the window around the gaze searched with SIFT, as share of the width (share);
-    0.35 found no more in the synthetic scenes and cost a third of the one-reference speed
-    (the SIFT search around the gaze is the job's largest cost while a reference is out of
-    view)."""
-    window_motion: float = 0.08
-    """View motion that calls for a new SIFT search around the gaze (share of the width)."""
+    gaze_window_px: float = 256.0
+    """Side of the window around the gaze searched with SIFT (px@1280); the SIFT search
+    around the gaze is the job's largest cost while a reference is out of view."""
+    window_motion_px: float = 102.4
+    """View motion that calls for a new SIFT search around the gaze (px@1280)."""
     window_change: float = 4.0
     """Mean grey-level change of the (quarter-size) view since the last SIFT search around
-    the gaze that calls for a new one (grey levels).  Raising it (and ``search_change``)
-    trades finding references again for speed: 6 and 8 gave 91 instead of 67 frames/s
-    with one reference but lost the walk scene 5 % of its located samples."""
+    the gaze that calls for a new one (grey levels); raising it (and ``search_change``)
+    trades finding references again for speed."""
     window_max_interval: int = 30
     """Most frames between SIFT searches around the gaze (frames)."""
+    region_sift_side: float = 420.0
+    """A reference is registered in its expected region with SIFT on the region's crop
+    reduced to at most this side squared (image px; less in views narrower than 1280 px),
+    so that the cost does not grow with the picture's size in view."""
+    region_pad: float = 0.15
+    """That region: the reference's box where it is expected, widened by this share of
+    its size on every side (share)."""
     whole_search: bool = True
     """Where the SIFT search around the gaze fails, look for the reference there as a whole
-    picture (:func:`~gazemap.tracking.search.find_whole`): a template of it, smeared along the view's
-    motion, then aligned densely.  For pictures of alike blobs (the ratio test rejects
-    their keypoints) and views smeared by a turn."""
-    whole_min_motion: float = 0.01
-    """View motion since the previous frame from which that search is made (share of the
-    width per frame): in sharper views SIFT finds what it can, and the search (~14 ms per
-    reference) is made only where it may find more.  From the same motion on, a followed
-    reference whose tracked points run low is aligned in the smeared frame."""
-    whole_window: float = 0.4
-    """Side of the window around the gaze searched for the whole picture (share of the
-    width); twice the SIFT window, so that a picture a third of the view wide fits."""
+    picture (:func:`~gazemap.tracking.search.find_whole`): a template of it, smeared along
+    the view's motion, then aligned densely.  For pictures of alike blobs (the ratio test
+    rejects their keypoints) and views smeared by a turn."""
+    whole_min_motion_px: float = 12.8
+    """View motion since the previous frame from which that search is made (px@1280 per
+    frame): in sharper views SIFT finds what it can, and the search is made only where it
+    may find more.  From the same motion on, a followed reference whose tracked points
+    run low is aligned in the smeared frame."""
+    whole_window_px: float = 512.0
+    """Side of the window around the gaze searched for the whole picture (px@1280); twice
+    the SIFT window, so that a picture a third of the view wide fits."""
     whole_scale: float = 0.25
-    """Scale of the window for that template search (ratio); at half size it found seed-4
-    calm's coins in the same frames and cost 6 ms more per search."""
-    whole_widths: tuple[float, float] = (0.05, 0.35)
-    """Smallest and largest width of the picture looked for (share of the frame width)."""
+    """Scale of the window for that template search (ratio)."""
+    whole_widths_px: tuple[float, float] = (64.0, 448.0)
+    """Smallest and largest width of the picture looked for (px@1280)."""
     whole_sizes: int = 10
     """Template sizes tried between those widths, geometrically spaced (count)."""
     whole_min_score: float = 0.4
     """Smallest normalized correlation of the template for its place to be aligned (0..1,
     exclusive); the alignment's own correlation (``blur_min_correlation``) decides."""
     whole_candidates: int = 1
-    """Best template places aligned, at most (count); three, with the template at half
-    size, took the one-reference job on the speed clip from 126 to 108 frames/s."""
+    """Best template places aligned, at most (count)."""
     whole_passes: int = 2
-    """Alignments repeated after the first that holds, each from the last (count); from the
-    template's rough place one alignment settled 0.5-1.9 % of the width off, two more
-    0.5 %."""
+    """Alignments repeated after the first that holds, each from the last (count): one
+    alignment from the template's rough place does not settle."""
     whole_max_shifted: float = 0.8
     """Highest share of its correlation that an alignment found that way may keep when the
     picture is shifted by a tenth of its size (share): a smeared, soft picture correlates
-    almost as well a little off, and such finds were 1-4 % of the width off (fast and
-    walk_back scenes, seed 1), where the pinned-down ones were within 0.3 %."""
+    almost as well a little off, and such finds are not pinned down."""
     # --- homography estimation and validation -----------------------------------
     ransac_px: float = 3.0
-    """MAGSAC inlier threshold in undistorted frame pixels at 1280 px width (px)."""
+    """MAGSAC inlier threshold in the undistorted view (px@1280)."""
     min_inliers: int = 14
     """Fewest inlier matches for a registration to count (count)."""
     min_inlier_ratio: float = 0.2
     """Fewest inliers among ratio-test matches (share)."""
-    min_scale: float = 0.02
-    """Smallest side of the projected reference as share of the frame width (share)."""
+    min_side_px: float = 25.6
+    """Smallest side of the projected reference (px@1280)."""
     max_anisotropy: float = 8.0
     """Largest ratio of the projected reference's opposite sides (ratio); views steeper
     than ~80 degrees give larger ratios and are not trusted."""
-    # --- tracking between anchor frames -----------------------------------------
+    # --- following between anchor frames ----------------------------------------
     anchor_interval: int = 10
-    """Frames between re-registrations against the reference (the thesis's m-frames)."""
+    """Frames between re-registrations against the reference, the anchor frames (the
+    thesis's m-frames) (frames)."""
     search_interval: int = 5
     """Fewest frames between searches for a reference that is not located, unless the frame
-    has sharpened since the last one (frames).  A reference found late is followed back
-    (``backfill_frames``); 5 instead of 3, with the search at once when motion blur has
-    passed, located as much on the synthetic scenes and the one-reference job ran ~40 %
-    faster."""
-    lost_motion: float = 0.1
+    has sharpened since the last one (frames); a reference found late is followed back
+    (``backfill_frames``)."""
+    sharpened_ratio: float = 1.5
+    """A frame has sharpened (motion blur has passed) where its sharpness (the variance of
+    the quarter-size view's Laplacian) is this many times that at the last search (ratio)."""
+    lost_motion_px: float = 128.0
     """A reference lost while followed (someone stepped in front of it) is searched for
-    with SIFT where it was, too, until the view has moved this far since (share of the
-    width): a small picture that ORB misses in the whole frame was otherwise found again
-    only once the gaze came back to it (seed-4 crowd's coffee, lost 100 frames in full
-    view) (share)."""
+    with SIFT where it was, too, until the view has moved this far since (px@1280): a
+    small picture that ORB misses in the whole frame is otherwise found again only once
+    the gaze comes back to it."""
     search_max_interval: int = 15
     """Most frames between searches, even when the view has not changed (frames)."""
-    search_motion: float = 0.03
-    """View motion since the last failed search that calls for a new one, as share of
-    the frame width (share); a still view that showed nothing shows nothing new."""
+    search_motion_px: float = 38.4
+    """View motion since the last failed search that calls for a new one (px@1280); a
+    still view that showed nothing shows nothing new."""
     search_change: float = 4.0
     """Mean grey-level change of the (quarter-size) view since the last failed search
     that calls for a new one: someone walked away, a flash ended (grey levels)."""
     track_points: int = 160
     """Corners tracked per reference (count)."""
+    corner_quality: float = 0.005
+    """Weakest corner seeded for tracking, as a share of the strongest one's response
+    (OpenCV's ``qualityLevel``; share): low, so that pale and smooth pictures get corners."""
     min_tracked: int = 24
     """Fewest surviving tracked points before re-registering at once (count)."""
     min_kept: int = 12
     """Fewest tracked points (homography inliers) that keep a reference located where its
     re-registration failed: a small picture half hidden by a person keeps that many
     (count)."""
+    track_min_inlier_ratio: float = 0.5
+    """Fewest inliers among the tracked points for their homography to hold (share)."""
     lk_window: int = 21
-    """Lucas-Kanade window (px)."""
+    """Lucas-Kanade window (image px)."""
     lk_levels: int = 4
     """Pyramid levels; 4 follows ~150 px of motion per frame (count)."""
     fb_max_px: float = 1.0
-    """Largest forward-backward disagreement of a tracked point (px)."""
+    """Largest forward-backward disagreement of a tracked point (image px)."""
     track_ransac_px: float = 2.0
-    """Inlier threshold of homographies from tracked points (undistorted px at 1280)."""
+    """Inlier threshold of homographies from tracked points (px@1280)."""
     backfill_frames: int = 30
     """Frames a newly found reference is tracked back through, where it was missed (frames)."""
-    turn_min_motion: float = 0.035
+    turn_min_motion_px: float = 44.8
     """A newly found reference followed back through frames the view turned into this
     fast is placed by the camera's turn between frames (the whole view's) where its own
-    tracked points fail or disagree with that turn (share of the width per frame).  At
-    45 px a frame (at 1280) a smear of a third of the motion (the shutter's share that
-    ``blur_shares`` assumes) reaches 15 px, most of a Lucas-Kanade window.  In slower
-    views the picture's own points hold, and the turn, which misses the head's step,
-    may follow people walking past and errs by a share of a small picture's width a
-    frame, did worse where they held (at 0.02: held-aside seed-7 crowd p95 0.333 ->
-    0.384 %, a small picture followed on its few points while people passed)."""
-    turn_fallback_motion: float = 0.02
+    tracked points fail or disagree with that turn (px@1280 per frame): there a smear of
+    a third of the motion (the shutter's share that ``blur_shares`` assumes) reaches most
+    of a Lucas-Kanade window.  In slower views the picture's own points hold, and the
+    turn, which misses the head's step and may follow people walking past, does worse."""
+    turn_fallback_motion_px: float = 25.6
     """From this motion on the turn also places a reference followed back where nothing
     else holds (tracking, the aligned smeared frame, the blocks in view), instead of
-    following back ending there (share of the width per frame)."""
+    following back ending there (px@1280 per frame)."""
     turn_agree_px: float = 2.0
     """Farthest the reference's corners by its tracked points may be from where the turn
-    puts them for the tracked points to stand (undistorted px at 1280)."""
-    turn_grid: float = 24.0
-    """Spacing of the grid over the whole frame whose points give that turn (px at 1280)."""
+    puts them for the tracked points to stand (px@1280)."""
+    turn_grid_px: float = 24.0
+    """Spacing of the grid over the whole frame whose points give that turn (px@1280)."""
     turn_tol_px: float = 2.0
-    """How far a grid point may be from where the turn puts it (undistorted px at 1280)."""
+    """How far a grid point may be from where the turn puts it (px@1280)."""
     settle_back: bool = True
     """Where a registration after a fast turn finds a reference off where its tracked
     points put it, it is followed back, and the frames tracked since the previous
     registration are put between the two estimates, the nearer registration weighing
     more (:func:`~gazemap.tracking.backward.settle_back`)."""
-    settle_min_motion: float = 0.03
+    settle_min_motion_px: float = 38.4
     """Settled back only where the view moved this much in a frame since the previous
-    registration (share of the width per frame): a smear that points slide in.  In slower views a
-    disagreement comes rather from someone in front, whom points followed back cling to
-    (seed-7 crowd: p95 0.48 -> 0.67 % of the width when settled back there too) (share)."""
+    registration (px@1280 per frame): a smear that points slide in.  In slower views a
+    disagreement comes rather from someone in front, whom points followed back cling to."""
     settle_min_px: float = 1.0
     """Smallest disagreement of tracked and registered outline that is settled back
-    (undistorted px at 1280): below it, tracking was as good as a registration."""
+    (px@1280): below it, tracking was as good as a registration."""
     blur_shares: tuple[float, ...] = (0.33, 0.66)
-    """Shares of the motion between frames tried as the length of the motion blur when a
-    smeared frame is aligned to the reference in backfill (exposure / frame interval)."""
+    """Shares of the motion between frames tried as the length of the motion blur (the
+    exposure as a share of the frame interval), wherever a smeared frame is compared with
+    the reference: aligned to it (backfill, blocks, the whole-picture search) and in the
+    occlusion check (:func:`~gazemap.mapping.occlusion.patch_scores`) (shares)."""
+    min_smear_px: float = 2.0
+    """Shorter smears are not applied to the warped reference or the template (image px)."""
+    # --- alignments ---------------------------------------------------------------
     polish: bool | None = None
     """Follow each registration's corner alignment with a dense one (ECC) and seed the
     tracked points from it.  None: the mode's default (:meth:`settled`), on against a
     reference image, where every pixel pins a smooth or dark picture down better than its
     few corners; off against a keyframe, which carries the video's noise, compression and
-    vignetting into the alignment (the reasons and figures: docs/decisions.md)."""
+    vignetting into the alignment."""
     snap: bool = True
     """Re-estimate each tracked frame's homography from its points aligned to the warped
-    reference (:func:`~gazemap.tracking.snap.snap_points`; where ``snap_dense`` is off
-    or fails): walk median 0.053 -> 0.039 %, p95 0.42 ->
-    0.33 %; fast median 0.050 -> 0.041 % (seed 1; every held-aside clip's median fell too).
-    On in keyframe mode as well (with the anchor frames' alignment: crowd median 0.073 ->
-    0.056 %, walk p95 0.41 -> 0.47 %)."""
+    reference (:func:`~gazemap.tracking.snap.snap_points`; where ``snap_dense`` is off or
+    fails), in keyframe mode as well."""
     snap_dense: bool | None = None
     """Align each tracked frame densely (ECC, every pixel's intensity) from where its
     tracked points put the reference, before the corner snap, which is the fallback where
     the dense alignment fails (:func:`~gazemap.tracking.snap.snap_dense`).  None: the
     mode's default, as for ``polish`` and for the same reasons (:meth:`settled`)."""
     snap_dense_iterations: int = 10
-    """Most ECC iterations of that alignment (count): it starts within a pixel, and 2, 5,
-    10 or 60 left the walk's retina alike (measured unflattened)."""
+    """Most ECC iterations of that alignment (count): it starts within a pixel."""
+    dense_iterations: int = 60
+    """Most ECC iterations of the other dense alignments (count)."""
+    dense_grid: int = 12
+    """A dense alignment is carried into correspondences on a grid of this many points a
+    side over the crop (count)."""
     snap_dense_flatten_px: float = 32.0
-    """Both images are divided by their Gaussian blur of this sigma first (px), so that the
-    lens's vignetting, which shades a picture near the view's edge, does not pull the
-    alignment (a test's smooth picture 0.23-0.26 frame px off without, 0.06-0.07 with)."""
+    """Both images are divided by their Gaussian blur of this sigma first (image px), so
+    that the lens's vignetting, which shades a picture near the view's edge, does not pull
+    the alignment."""
     snap_highpass_px: float = 4.0
     """Sigma of the Gaussian taken from both images before that alignment, so that shading
-    across a picture does not pull its points (px); without it the fast scene's p95 rose
-    0.35 -> 0.38 % (2 and 8 px did as well as 4)."""
+    across a picture does not pull its points (image px)."""
     dense_max_px: int = 131072
     """Most pixels a dense alignment (ECC) and the blur it divides by work on (count): a
     larger crop (a reference that fills the view, a high-resolution video) is aligned on
     the crop reduced to this many pixels, and the alignment carried back to full size, so
-    that its cost stays bounded whatever the reference's size in view (ECC takes about a
-    microsecond per pixel and iteration here).  The synthetic gallery's crops at 1280x720
-    hold at most 64k pixels and are aligned at full size; even a slight reduction costs
-    precision (a smooth picture's polish 0.023 -> 0.031 frame px at 0.98 of its size)."""
+    that its cost stays bounded whatever the reference's size in view; smaller crops are
+    aligned at full size, since any reduction costs precision."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment
     to count: a registration polished after its corners, a smeared frame in backfill, or
     where corners slide along edges (ECC's coefficient, -1..1)."""
+    min_crop_px: int = 24
+    """Smallest side of the frame crop the reference is warped into (image px)."""
+    view_erode_px: int = 7
+    """The warped reference's mask is eroded by a square of this side, so that its border's
+    interpolated pixels are not compared (image px)."""
+    min_view_pixels: int = 400
+    """Fewest pixels of the warped reference in view for it to be compared with the frame
+    (count)."""
+    # --- following by blocks ------------------------------------------------------
     coast: bool = True
     """Follow a reference whose tracked points ran out and that no alignment of the whole
-    picture finds, by the blocks of it left in view (:func:`~gazemap.tracking.coast.coast`): a
-    small picture half hidden by people while the view turns."""
+    picture finds, by the blocks of it left in view (:func:`~gazemap.tracking.coast.coast`):
+    a small picture half hidden by people while the view turns."""
     coast_block_px: float = 24.0
-    """Side of the blocks matched (px at 1280 px width)."""
+    """Side of the blocks matched (px@1280)."""
     coast_reach_px: float = 24.0
-    """How far each block is looked for around where the view's motion puts it (px at
-    1280 px width)."""
+    """How far each block is looked for around where the view's motion puts it (px@1280)."""
     coast_min_texture: float = 6.0
     """Smallest spread of a block's grey levels for it to be matched (grey levels)."""
     coast_min_score: float = 0.75
     """Smallest correlation of a block at its place for it to count (-1..1)."""
     coast_agree_px: float = 2.0
-    """Largest difference between the shifts of blocks that agree (px)."""
+    """Largest difference between the shifts of blocks that agree (px@1280)."""
     coast_min_blocks: int = 5
     """Fewest agreeing blocks that keep the reference located (count)."""
     coast_min_share: float = 0.1
@@ -241,7 +263,7 @@ class TrackerConfig:
     (count)."""
     coast_settled_px: float = 1.0
     """Largest move of a corner of the reference in the last block matching for it to
-    count as settled (px)."""
+    count as settled (px@1280)."""
     coast_max_frames: int = 12
     """Most frames a reference is followed that way before it must be aligned again: each
     block matching starts where the last one left it, so errors the blocks cannot see (a
@@ -268,8 +290,8 @@ class TrackerConfig:
                 raise ConfigError(f"tracker setting {f.name} must be positive, got {value}")
         if self.whole_passes < 0 or not 0 < self.whole_min_score < 1:
             raise ConfigError("whole_passes must be >= 0 and whole_min_score in (0, 1)")
-        if not 0 < self.ratio < 1 or not 0 < self.search_scale <= 1:
-            raise ConfigError("ratio and search_scale must lie in (0, 1]")
+        if not 0 < self.ratio < 1:
+            raise ConfigError("ratio must lie in (0, 1)")
 
     def settled(self, keyframe: bool) -> TrackerConfig:
         """These settings with those left to the mode (None) set: the dense alignments

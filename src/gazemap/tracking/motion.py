@@ -93,11 +93,11 @@ def line_kernel(v: Array) -> NDArray[np.float32]:
     return k / k.sum()
 
 
-def smear_along(warped: NDArray[np.uint8], inside: NDArray[np.uint8],
-                blur: Array | None) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+def smear_along(warped: NDArray[np.uint8], inside: NDArray[np.uint8], blur: Array | None,
+                least: float) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
     """The warped reference smeared along ``blur`` (px, a vector) as motion smears the
-    frame, and its mask less the edge the smear reaches; unchanged under 2 px."""
-    if blur is None or np.hypot(*blur) < 2.0:
+    frame, and its mask less the edge the smear reaches; unchanged under ``least`` px."""
+    if blur is None or np.hypot(*blur) < least:
         return warped, inside
     warped = cv2.filter2D(warped, -1, line_kernel(blur))
     inside = cv2.erode(inside, np.ones((3, 3), np.uint8), iterations=int(np.hypot(*blur) // 2))
@@ -105,5 +105,5 @@ def smear_along(warped: NDArray[np.uint8], inside: NDArray[np.uint8],
 
 
 def moving_fast(ctx: Context, chunk: ChunkState) -> bool:
-    """Whether the view moves by ``whole_min_motion`` of its width or more per frame."""
-    return bool(np.hypot(*chunk.gate.step) >= ctx.cfg.whole_min_motion * ctx.camera.width)
+    """Whether the view moves by ``whole_min_motion_px`` (px@1280) or more per frame."""
+    return bool(np.hypot(*chunk.gate.step) >= ctx.cfg.whole_min_motion_px * ctx.px)

@@ -58,7 +58,7 @@ def track(ctx: Context, s: RefState, prev: NDArray[np.uint8], gray: NDArray[np.u
     if len(s.raw) < cfg.min_kept:
         return len(s.raw)
     und = ctx.camera.undistorted_from_raw(s.raw.reshape(-1, 2), ctx.p)
-    est, inl = estimate(und, s.ref, cfg.track_ransac_px * ctx.px, cfg.min_kept, 0.5)
+    est, inl = estimate(und, s.ref, cfg.track_ransac_px * ctx.px, cfg.min_kept, cfg.track_min_inlier_ratio)
     if est:
         est = validated(ctx, est, ref, s.ref[inl])
     if not est:
@@ -98,7 +98,7 @@ def seed_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
     mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
     area = float(np.count_nonzero(mask))
     spacing = max(3.0, 0.5 * np.sqrt(area / ctx.cfg.track_points))
-    pts = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], ctx.cfg.track_points, 0.005, spacing,
+    pts = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], ctx.cfg.track_points, ctx.cfg.corner_quality, spacing,
                                   mask=mask, blockSize=5)
     if pts is None:
         return
@@ -129,7 +129,8 @@ def fit_points(ctx: Context, ref: PreparedReference, frame_raw: Array, ref_xy: A
     with at least ``least`` inliers (half of them or more), and the inliers' indices."""
     und = ctx.camera.undistorted_from_raw(frame_raw, ctx.p)
     fin = np.isfinite(und).all(axis=1)
-    est, inl = estimate(und[fin], ref_xy[fin], ctx.cfg.track_ransac_px * ctx.px, least, 0.5)
+    est, inl = estimate(und[fin], ref_xy[fin], ctx.cfg.track_ransac_px * ctx.px, least,
+                        ctx.cfg.track_min_inlier_ratio)
     if est:
         est = validated(ctx, est, ref, ref_xy[fin][inl])
     return est, np.nonzero(fin)[0][inl]

@@ -55,7 +55,7 @@ class FrameFeatures:
             return None
         if self._window is None:
             cam, cfg = self._ctx.camera, self._ctx.cfg
-            box = box_around(self._gaze, 0.5 * cfg.gaze_window * cam.width, cam.width, cam.height)
+            box = box_around(self._gaze, 0.5 * cfg.gaze_window_px * self._ctx.px, cam.width, cam.height)
             if box is None:
                 return None
             x0, y0, x1, y1 = box
@@ -72,12 +72,13 @@ def register_in_region(ctx: Context, ref: PreparedReference, s: RefState, gray: 
     at full resolution."""
     h = s.ref_from_undistorted if h is None else h
     assert h is not None
-    box = region_box(ctx, ref, h, pad=0.15)
+    box = region_box(ctx, ref, h, pad=ctx.cfg.region_pad)
     if box is None:
         return Estimate(None, 0, 0, "reference out of view")
     x0, y0, x1, y1 = box
     area = (x1 - x0) * (y1 - y0)
-    scale = float(min(1.0, np.sqrt(420.0 * 420.0 * min(ctx.px, 1.0)**2 / max(area, 1))))
+    side = ctx.cfg.region_sift_side
+    scale = float(min(1.0, np.sqrt(side * side * min(ctx.px, 1.0)**2 / max(area, 1))))
     feats = detect(gray[y0:y1, x0:x1], ctx.cfg.frame_features, None, scale,
                    ctx.cfg.sift_contrast)
     feats = Features(feats.points + [x0, y0], feats.descriptors)
@@ -119,10 +120,10 @@ def search_due(ctx: Context, chunk: ChunkState, s: RefState) -> bool:
     then where the view has moved, sharpened or changed, or after ``search_max_interval``
     frames."""
     cfg = ctx.cfg
-    sharper = chunk.gate.sharpness > 1.5 * s.sharpness_at_search  # motion blur has passed
+    sharper = chunk.gate.sharpness > cfg.sharpened_ratio * s.sharpness_at_search  # motion blur has passed
     if s.since_search < (1 if sharper else cfg.search_interval):
         return False
-    moved = chunk.gate.total - s.motion_at_search >= cfg.search_motion * ctx.camera.width
+    moved = chunk.gate.total - s.motion_at_search >= cfg.search_motion_px * ctx.px
     changed = chunk.gate.changed(s.view_at_search, cfg.search_change)
     return moved or sharper or changed or s.since_search >= cfg.search_max_interval
 
@@ -138,14 +139,14 @@ def search_reference(ctx: Context, chunk: ChunkState, ref: PreparedReference, s:
     if est:
         return est
     cfg = ctx.cfg
-    if s.where_lost is not None and chunk.gate.total - s.motion_at_loss > cfg.lost_motion * ctx.camera.width:
+    if s.where_lost is not None and chunk.gate.total - s.motion_at_loss > cfg.lost_motion_px * ctx.px:
         s.where_lost = None  # the view has moved on from where it was lost
     if s.where_lost is not None:
         est = register_in_region(ctx, ref, s, gray, s.where_lost)
         if est:
             s.where_lost = None
             return est
-    moved = chunk.gate.total - s.motion_at_window >= cfg.window_motion * ctx.camera.width
+    moved = chunk.gate.total - s.motion_at_window >= cfg.window_motion_px * ctx.px
     changed = chunk.gate.changed(s.view_at_window, cfg.window_change)
     if not (moved or changed or s.since_window >= cfg.window_max_interval):
         return est
@@ -166,7 +167,7 @@ def find_whole(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefSt
                gaze: Array) -> Estimate:
     """Find the reference as a whole picture around the gaze where its keypoints fail
     (alike blobs that the ratio test rejects, a smear): the reference, smeared along the
-    view's motion, is matched as a template at the sizes of ``whole_widths``, and the
+    view's motion, is matched as a template at the sizes of ``whole_widths_px``, and the
     best place is aligned to the frame as in backfill (:func:`whole_aligned`)."""
     for h in whole_candidates(ctx, chunk, ref, gray, gaze):
         if validated(ctx, Estimate(h, 4, 4), ref) and aligned_smeared(ctx, chunk, ref, s, gray, h):
@@ -182,7 +183,7 @@ def whole_candidates(ctx: Context, chunk: ChunkState, ref: PreparedReference, gr
     upright, fits best as a template (``whole_candidates`` of them, best first)."""
     cfg, cam = ctx.cfg, ctx.camera
     scale = cfg.whole_scale
-    around = box_around(gaze, 0.5 * cfg.whole_window * cam.width, cam.width, cam.height)
+    around = box_around(gaze, 0.5 * cfg.whole_window_px * ctx.px, cam.width, cam.height)
     if around is None:
         return []
     x0, y0, x1, y1 = around
@@ -190,12 +191,12 @@ def whole_candidates(ctx: Context, chunk: ChunkState, ref: PreparedReference, gr
     rw, rh = ref.reference.size
     smear = chunk.gate.step * scale * 0.5  # about the middle of the exposures' smear
     found = []
-    for width in np.geomspace(*cfg.whole_widths, cfg.whole_sizes) * cam.width * scale:
+    for width in np.geomspace(*cfg.whole_widths_px, cfg.whole_sizes) * ctx.px * scale:
         tw, th = int(round(width)), int(round(width * rh / rw))
         if tw >= win.shape[1] or th >= win.shape[0] or min(tw, th) < 8:
             continue
         t = cv2.resize(ref.reference.gray, (tw, th), interpolation=cv2.INTER_AREA)
-        if np.hypot(*smear) >= 2.0:
+        if np.hypot(*smear) >= cfg.min_smear_px:
             t = cv2.filter2D(t, -1, line_kernel(smear), borderType=cv2.BORDER_REPLICATE)
         score = cv2.matchTemplate(win, t, cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(score)

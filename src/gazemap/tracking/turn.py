@@ -52,12 +52,12 @@ def turn_between(camera: CameraModel, p: Array, src: NDArray[np.uint8], dst: NDA
     """The homography of undistorted pixels (camera matrix ``p``) from frame ``src`` to
     frame ``dst`` that a pure turn of the camera gives, or None where fewer than
     ``cfg.min_inliers`` points agree on one.  ``guess``: the view's motion from ``src``
-    to ``dst`` (raw px, a vector).  The points: a grid every ``cfg.turn_grid`` px, followed
+    to ``dst`` (raw px, a vector).  The points: a grid every ``cfg.turn_grid_px`` (px@1280), followed
     by Lucas-Kanade as tracked points are (``lk_window``, ``lk_levels``, ``fb_max_px``),
     agreeing within ``cfg.turn_tol_px``; ``px``: the frame's width / 1280, which those
     two are given at."""
     h, w = src.shape[:2]
-    spacing = cfg.turn_grid * px
+    spacing = cfg.turn_grid_px * px
     m = int(spacing)
     ys, xs = np.mgrid[m:h - m:spacing, m:w - m:spacing]
     grid = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float32)

@@ -143,7 +143,7 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
     if ok.sum() < 3:
         return None
     x0, y0, x1, y1 = crop_box(ctx, raw[ok], margin=0.0)
-    if x1 - x0 < 24 or y1 - y0 < 24:
+    if x1 - x0 < ctx.cfg.min_crop_px or y1 - y0 < ctx.cfg.min_crop_px:
         return None
     mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
     step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
@@ -158,8 +158,9 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
         outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
         inside[outside] = 0
-    inside = cv2.erode(inside, np.ones((7, 7), np.uint8))
-    if np.count_nonzero(inside) < 400:
+    side = ctx.cfg.view_erode_px
+    inside = cv2.erode(inside, np.ones((side, side), np.uint8))
+    if np.count_nonzero(inside) < ctx.cfg.min_view_pixels:
         return None
     return Warped((x0, y0), gray[y0:y1, x0:x1], warped, inside, mx, my)
 
@@ -173,6 +174,6 @@ def validated(ctx: Context, est: Estimate, ref: PreparedReference, seen: Array |
     except np.linalg.LinAlgError:
         return Estimate(None, est.inliers, est.matches, "singular")
     why = plausible(frame_from_ref, ref.reference.size, ctx.camera.width * ctx.p[0, 0]
-                    / ctx.camera.camera_matrix[0, 0], ctx.cfg.min_scale, ctx.cfg.max_anisotropy,
+                    / ctx.camera.camera_matrix[0, 0], ctx.cfg.min_side_px / 1280.0, ctx.cfg.max_anisotropy,
                     ref.region, seen)
     return Estimate(None, est.inliers, est.matches, why) if why else est
