@@ -78,9 +78,9 @@ class _WorkerSetup(WorkerPlugin):
 def _keep_heap() -> None:
     """Undo, in a worker, the 64 KiB trim threshold Dask's nanny starts workers with
     (``MALLOC_TRIM_THRESHOLD_``): glibc then gives freed memory back at once and takes it
-    again for the next frame, and a chunk's registration took 24.3 s instead of 17.4 s.
-    Large blocks are kept on the heap (as glibc's own adaptive thresholds come to do):
-    14.7 s.  Linux with glibc only; elsewhere nothing is done."""
+    again for the next frame, which slowed a chunk's registration by a third.  Large
+    blocks are kept on the heap (as glibc's own adaptive thresholds come to do).  Linux
+    with glibc only; elsewhere nothing is done."""
     import ctypes
     import ctypes.util
 

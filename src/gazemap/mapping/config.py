@@ -47,8 +47,7 @@ class MapConfig:
     """Keyframe mode: each ROI's plane also takes this share of the ROI's size on every
     side, for the ROI's own border (the edge of a picture against its frame) (share).
     Wider margins take in the frame and the wall, alike around every picture of a
-    gallery: at 0.1 one picture's plane was registered onto another (precision 0.95
-    instead of 1.0 on the fast scenes); 0 located 1-3 % fewer samples on one of them."""
+    gallery, so that one picture's plane may be registered onto another."""
 
     def __post_init__(self) -> None:
         if self.workers < 0:

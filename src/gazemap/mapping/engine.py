@@ -64,18 +64,19 @@ def map_recording(
     timings["reference_features_s"] = time.perf_counter() - t_start
     t = time.perf_counter()
     job = Job(recording, prepared, p, config, cache_dir, progress, cancel)
-    hs, status, inliers, occl, cached = job.run(f0, f1)
+    done = job.run(f0, f1)
     stage = time.perf_counter() - t
     share = min(1.0, job.decode_s / job.busy_s) if job.busy_s > 0 else 0.0
     timings["decode_s"] = stage * share  # the stage's wall time, split as the threads spent it
     timings["registration_s"] = stage - timings["decode_s"]
     t = time.perf_counter()
-    result = assemble(recording, loaded, aois, config, (f0, f1), job.gaze_und, hs, status,
-                       inliers, occl)
+    result = assemble(recording, loaded, aois, config, (f0, f1), job.gaze_und, done.homographies,
+                      done.status, done.inliers, done.occlusion)
     timings["mapping_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
     complete(result, recording, method="anchor", section=(f0, f1), timings=timings, config=config, p=p,
-             chunks_from_cache=cached[0], reference_chunks_from_cache=cached[1], workers=job.workers)
+             chunks_from_cache=done.chunks_from_cache, reference_chunks_from_cache=done.pairs_from_cache,
+             workers=job.workers)
     return result
 
 

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -69,6 +69,20 @@ def reference_digest(ref: Reference) -> str:
     return digest(ref.image, ref.mask)
 
 
+class Section(NamedTuple):
+    """A section's per-frame results, per reference: ``ref_from_undistorted`` (F, 3, 3;
+    NaN where not located), status and inliers per frame, and each gaze sample's
+    occlusion score (NaN where none); and how many chunks (every reference) and
+    chunk-reference pairs came from the cache."""
+
+    homographies: dict[str, Array]
+    status: dict[str, NDArray[np.int8]]
+    inliers: dict[str, NDArray[np.int32]]
+    occlusion: dict[str, Array]
+    chunks_from_cache: int
+    pairs_from_cache: int
+
+
 class Job:
     """One mapping's registration of a section: its chunks read from the cache or computed by
     worker threads, each decoding its own runs of consecutive chunks, with progress,
@@ -94,9 +108,7 @@ class Job:
         keys = cache_keys(rec, [r.reference for r in prepared], config)
         self.caches = {n: ChunkCache(cache_dir, key) for n, key in keys.items()}
 
-    def run(self, f0: int, f1: int) -> tuple[dict[str, Array], dict[str, NDArray[np.int8]],
-                                             dict[str, NDArray[np.int32]], dict[str, Array],
-                                             tuple[int, int]]:
+    def run(self, f0: int, f1: int) -> Section:
         """Per-frame results of frames ``f0..f1-1``, and how many chunks (every reference)
         and chunk-reference pairs came from the cache.  Chunks not in the cache are
         computed by ``workers`` threads, each decoding its own runs of consecutive chunks."""
@@ -134,8 +146,8 @@ class Job:
                 self._hand_over(reader, b, c_start, min(b + size, c_stop), hs, st, inl, occl)
         self.busy_s += time.perf_counter() - t
         sl = slice(f0 - c_start, f1 - c_start)
-        return ({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
-                {n: inl[n][sl] for n in names}, occl, (cached, from_cache))
+        return Section({n: hs[n][sl] for n in names}, {n: st[n][sl] for n in names},
+                       {n: inl[n][sl] for n in names}, occl, cached, from_cache)
 
     def precompute(self, numbers: Sequence[int]) -> int:
         """Compute the chunks ``numbers`` not in the cache yet and cache them; the number
@@ -155,8 +167,7 @@ class Job:
         OpenCV and each thread's decoder run one thread meanwhile: the threads are the
         parallelism, and the libraries' own threads waiting for work took the cores from
         them (BLAS: the whole-frame ORB match is a matrix product,
-        :func:`~gazemap.tracking.features.two_nearest`; holding OpenCV and the decoders
-        saved 1-7 % of the one-reference job's CPU time)."""
+        :func:`~gazemap.tracking.features.two_nearest`)."""
         with threadpool_limits(1, user_api="blas"), opencv_threads(1), \
                 ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
             futures = [pool.submit(self._compute_run, run, chunks, 1) for run in runs]

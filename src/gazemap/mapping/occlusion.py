@@ -82,9 +82,7 @@ class OcclusionConfig:
     blur_min: float = 0.7
     """A smeared reference's score counts only from this on (NCC).  Smearing smooths the
     reference, and something smooth in front (a person's coat) correlates with a smoothed
-    picture more easily than with a sharp one: pictures seen through motion blur scored
-    0.74-0.99 against the smeared reference on the synthetic clips, people in front
-    mostly below 0.55."""
+    picture more easily than with a sharp one; this lies between the two."""
     blur_min_px: float = 1.5
     """Smears shorter than this are not tried (px@1280)."""
 

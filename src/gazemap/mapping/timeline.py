@@ -38,8 +38,7 @@ def located_positions(h_frames: Array, f0: int, i0: NDArray[np.intp], i1: NDArra
     the reference (:func:`near_reference`).  Elsewhere the two frames are blended linearly.
     Where only the nearer one is located, a sample at the edge of a located run, it is
     moved on along the run's two outermost frames (with ``frame_times``; else the nearer
-    frame is taken): on the fast scenes (seeds 1-4) p95 0.458 / 0.559 / 0.466 / 1.018 ->
-    0.458 / 0.547 / 0.466 / 0.923 %."""
+    frame is taken), which follows the picture's motion there better than holding it."""
     n = len(und)
     out = np.full((n, 2), np.nan)
     last = len(h_frames) - 1
@@ -84,7 +83,7 @@ def _through_moving_corners(out: Array, idx: NDArray[np.intp], weights: Array, h
     only where it lies: in a fast turn (100-130 px per frame across a 110 px picture) the
     outer frames see a gaze point on the picture 1-1.5 widths off it, where their
     homographies err by tens of pixels though they are within 2 px on the picture, and
-    the cubic through those positions put samples up to a width off (seed-4 fast).
+    the cubic through those positions puts samples up to a width off.
     ``ref_corners`` (4, 2) are those of the part the homographies are measured on (a
     keyframe plane's region).  Samples whose corners straddle a frame's horizon, or
     whose cubic outline is not convex, keep where :func:`_located_positions` put them
@@ -149,13 +148,11 @@ def _extrapolate_edges(out: Array, h_frames: Array, frame_times: Array, k: NDArr
 def near_reference(nodes: Array, size: tuple[int, int], reach: float) -> NDArray[np.bool_]:
     """Which samples' positions (M, K, 2) all lie within a reference of ``size`` (W, H)
     grown by ``reach`` times its size on every side.  Far outside the picture a
-    homography from a few points bunched in a corner of it extrapolates wildly (seed-3
-    calm: a gaze point five widths left of the picture placed a hundred widths off in
-    one frame), and the cubic through such a position swings through the picture
-    between the frames around the sample: two false hits.  Within that reach the cubic
-    stands: in a fast turn a gaze point on the picture lies up to about a width and a
-    half off it in the outer frames (one width of reach raised seed-1 fast's p95 0.507
-    -> 0.522 %)."""
+    homography from a few points bunched in a corner of it extrapolates wildly, and the
+    cubic through such a position swings through the picture between the frames around
+    the sample: false hits.  Within that reach the cubic stands: in a fast turn a gaze
+    point on the picture lies up to about a width and a half off it in the outer
+    frames."""
     w, h = size
     x, y = nodes[..., 0], nodes[..., 1]
     inside = (x >= -reach * w) & (x <= (1 + reach) * w) & (y >= -reach * h) & (y <= (1 + reach) * h)

@@ -88,11 +88,10 @@ def align_in_place(ctx: Context, ref: PreparedReference, s: RefState, gray: NDAr
 
     The anchor frames' registration while tracking holds: starting from the tracked
     homography it needs no keypoints, which fail on a picture stretched at the edge of
-    a fisheye view (the walk scene's last fifth 0.075 -> 0.044 % on such a picture).
-    Where the tracked points run out, the fallback after keypoints failed (a pale or
-    far picture gives too few).  Only the corners' alignment counts: the dense
-    fallback, started from a frame-old estimate without keypoints to confirm it,
-    settled 2 % of the width off on a far, dark picture of the walk scene."""
+    a fisheye view.  Where the tracked points run out, the fallback after keypoints
+    failed (a pale or far picture gives too few).  Only the corners' alignment counts:
+    the dense fallback, started from a frame-old estimate without keypoints to confirm
+    it, can settle well off on a far, dark picture."""
     h0 = s.ref_from_undistorted
     if not refine(ctx, ref, s, gray, dense=False, polish=polish):
         s.ref_from_undistorted = h0
@@ -177,10 +176,9 @@ def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArra
     """Align the reference densely from where its corners put it, and seed the tracked
     points afresh from that (those the warped reference confirms); left as it was
     where the dense alignment fails.  Every pixel's intensity pins a picture down
-    better than its corners do: registered frames of the walk scene 0.019-0.039
-    instead of 0.029-0.085 % of the width off, the smooth, dark retina gaining most.
-    (Keeping the corners and giving them reference coordinates from the dense
-    alignment instead was less precise.)"""
+    better than its corners do, a smooth, dark picture most.  (Keeping the corners and
+    giving them reference coordinates from the dense alignment instead was less
+    precise.)"""
     kept = (s.ref_from_undistorted, s.raw, s.ref, s.velocity, s.origin)
     if refine(ctx, ref, s, gray, dense_only=True):
         seed_confirmed(ctx, ref, s, gray)

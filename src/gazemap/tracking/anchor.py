@@ -65,6 +65,7 @@ from .state import (
     ChunkResult,
     ChunkState,
     Context,
+    Followed,
     FrameGaze,
     FrameHook,
     RefState,
@@ -140,12 +141,11 @@ class AnchorTracker:
         return ChunkResult(start, hs, st, inl)
 
     def follow_on(self, ref: PreparedReference, h: Array, frames: Iterable[tuple[int, NDArray[np.uint8]]]
-                  ) -> Iterator[tuple[int, NDArray[np.uint8], Array, int, Array]]:
+                  ) -> Iterator[Followed]:
         """Follow a reference located by ``h`` (``ref_from_undistorted``) in the first of
         ``frames`` into the next ones, as a chunk follows it (tracked points, snapped to
         the reference; aligned to it every ``anchor_interval`` frames and where tracking
-        weakens); yields ``(index, frame, ref_from_undistorted, points, motion)``
-        (``motion``: the view's, into the frame, px, a vector) per following frame and
+        weakens); yields a :class:`~gazemap.tracking.state.Followed` per following frame and
         stops at the first where neither holds (reading no further frames).  Hands a
         reference over from one chunk to the next, whose fresh search can miss a far or
         pale picture that was being followed."""
@@ -172,7 +172,7 @@ class AnchorTracker:
             elif cfg.snap:
                 snap_tracked(ctx, ref, s, gray)
             assert s.ref_from_undistorted is not None
-            yield index, gray, s.ref_from_undistorted.copy(), count, gate.step.copy()
+            yield Followed(index, gray, s.ref_from_undistorted.copy(), count, gate.step.copy())
             prev = gray
 
 

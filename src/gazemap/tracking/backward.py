@@ -82,11 +82,9 @@ def turned_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, back: R
     then in view (the turn brought the reference into view there: following back
     ends); None (tracking stands) otherwise.  In a smear the reference's own points
     are too few or too soft for the eight parameters of a homography; the whole
-    view's turn has three (seed-4 fast: p95 0.95 -> 0.49 % of the width).  But a turn
-    is not a step, and the points that give it may be people walking past: where
-    tracking holds and agrees it stands, as it also follows the head's step between
-    frames (on the one-way walk, frames placed by the turn alone along 10 frames of a
-    walking turn drifted 0.2 % of the width a frame)."""
+    view's turn has three.  But a turn is not a step, and the points that give it may
+    be people walking past: where tracking holds and agrees it stands, as it also
+    follows the head's step between frames, which the turn alone misses."""
     cfg = ctx.cfg
     if len(chunk.view_motion) <= step:
         return None
@@ -122,13 +120,11 @@ def settle_back(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefS
     through the frames tracked since the previous registration, and put each between
     its two estimates, the one followed back weighing ``d_fwd² / (d_fwd² + d_back²)``
     (d: frames from each registration): points followed from a registration through a
-    smear slide on the picture a little more with each frame (seed-5 fast's retina 1.3
-    -> 6.4 % of its width over six frames of a slowing turn, put right at once by the
-    next registration), and those followed back from this one are the better the
-    nearer it.  Where following back fails part of the way, the frames before are slid
-    on the reference by their share of the correction where it stopped; where it
-    agrees with the frame's estimate at once, nothing is moved.  Returns the frames
-    moved."""
+    smear slide on the picture a little more with each frame, and those followed back
+    from this one are the better the nearer it.  Where following back fails part of
+    the way, the frames before are slid on the reference by their share of the
+    correction where it stopped; where it agrees with the frame's estimate at once,
+    nothing is moved.  Returns the frames moved."""
     cfg = ctx.cfg
     a = k - 1
     while a >= 0 and st[a] == TRACKED and k - a <= cfg.backfill_frames:

@@ -135,7 +135,7 @@ def two_nearest(query: NDArray[np.float32], train_t: NDArray[np.float32],
     to the nearest and the second nearest, the descriptors given as +-1 vectors
     (:func:`bit_signs`; ``train_t`` transposed, (bits, M)).  Their product is bits - 2 x
     Hamming distance, exact in float32, so this gives what OpenCV's brute-force matcher
-    gives, 2-3x faster (BLAS)."""
+    gives, faster (a matrix product, by BLAS)."""
     bits = train_t.shape[0]
     best = np.empty(len(query), np.intp)
     top = np.empty((len(query), 2), np.float64)

@@ -36,11 +36,10 @@ def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
     level, both images high-passed so that shading across the picture does not pull
     the points; the frame fills the warped image around the picture, so that windows
     at its border compare like with like).  The points themselves are followed on as
-    before.  Anchored on the reference in every frame, not only at registrations:
-    walk median 0.053 -> 0.039 %, p95 0.42 -> 0.33 %; fast median 0.050 -> 0.041 % of
-    the width.  Frames filled in backwards (:func:`backfill`, smeared by motion) are
-    not snapped.  ``view``: the reference warped into the frame by ``s.ref_from_undistorted``
-    (:func:`warp_reference`)."""
+    before.  Anchored on the reference in every frame, not only at registrations, so
+    that tracking's error does not grow between them.  Frames filled in backwards
+    (:func:`backfill`, smeared by motion) are not snapped.  ``view``: the reference
+    warped into the frame by ``s.ref_from_undistorted`` (:func:`warp_reference`)."""
     cfg = ctx.cfg
     flow = flow_from_reference(ctx, ref, s, gray, levels=0, fill=True,
                                      highpass=cfg.snap_highpass_px, view=view)

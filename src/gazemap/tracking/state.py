@@ -20,7 +20,7 @@ from .config import TrackerConfig
 from .motion import MotionGate
 
 __all__ = ["Array", "Status", "LOST", "REGISTERED", "TRACKED", "Context", "RefState", "Saved",
-           "ChunkState", "ChunkResult", "FrameHook", "FrameGaze"]
+           "ChunkState", "ChunkResult", "FrameHook", "FrameGaze", "Followed"]
 
 Array = NDArray[np.floating]  # float32 or float64
 
@@ -147,6 +147,18 @@ FrameHook = Callable[[int, NDArray[np.uint8], dict[str, Array | None], Array], N
 """Called with each frame processed or filled in: its index, the frame, each reference's
 ``ref_from_undistorted`` there (None where not located) and the view's motion into it
 (px, a vector)."""
+
+
+class Followed(NamedTuple):
+    """A frame a reference was followed into (:meth:`AnchorTracker.follow_on`): its number,
+    the frame, ``ref_from_undistorted`` there, the points that hold it, and the view's
+    motion into it (px, a vector)."""
+
+    number: int
+    frame: NDArray[np.uint8]
+    ref_from_undistorted: Array
+    points: int
+    motion: Array
 
 
 class FrameGaze(NamedTuple):

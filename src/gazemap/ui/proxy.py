@@ -3,8 +3,8 @@ a keyframe every :data:`GOP` frames, so that the page reaches any frame by decod
 handful of frames instead of up to a whole group of pictures.
 
 Exact seeking lands on the keyframe before a frame and decodes forward from there.
-Device and synthetic videos put 50 to 250 frames between keyframes, which costs 60 to
-100 ms for a frame not seen yet at 1280x720; from the copy it is about 10 ms.  The copy
+Device and synthetic videos put 50 to 250 frames between keyframes, so a frame not seen
+yet costs the decoding of up to that many; from the copy, at most eight.  The copy
 is lossy (H.264 at :data:`CRF`, no B-frames, tuned for fast decoding) and serves only what the page shows: a
 keyframe taken as a reference is always cut from the original video.
 
@@ -108,7 +108,7 @@ class ScrubCopy:
 
     def _copy(self, tmp: Path, width: int, height: int) -> None:
         # fastdecode (no CABAC, no deblocking) and slices that decode in parallel: a
-        # frame of the copy decodes about 3x faster than with x264's defaults
+        # frame of the copy decodes several times faster than with x264's defaults
         options = {"g": str(GOP), "keyint_min": str(GOP), "sc_threshold": "0", "bf": "0",
                    "tune": "fastdecode", "slices": "4"}
         with VideoReader(self.video) as reader, \
