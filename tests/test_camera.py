@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from gazemap.camera import THESIS_CAMERA, CameraModel, load_camera
 from gazemap.errors import FormatError, MissingFileError
 from gazemap.lattice import RawLattice
-from gazemap.lens import solve_monotone
+from gazemap.lens import fisheye_radius, fisheye_theta, fisheye_theta_max, solve_monotone
 
 NEON = CameraModel("pinhole", 1600, 1200,
                    [[889.715, 0, 817.061], [0, 889.471, 612.895], [0, 0, 1]],
@@ -107,12 +107,12 @@ def test_fisheye_angles_from_the_table_are_the_safeguarded_solve(coeffs):
     """The angle of each distorted radius, from the table and two Newton steps, is what
     the safeguarded solve gives (to 1e-12 rad) over the whole range, and NaN beyond it
     (NaN in, NaN out)."""
-    cam = CameraModel("fisheye", 1280, 720, THESIS_CAMERA.camera_matrix, coeffs)
-    theta_max = cam._fisheye_theta_max()
-    end = cam._theta_d(np.array([theta_max]))[0][0]
+    coeffs = np.asarray(coeffs, np.float64)
+    theta_max = fisheye_theta_max(tuple(coeffs.tolist()))
+    end = fisheye_radius(np.array([theta_max]), coeffs)[0][0]
     theta_d = np.concatenate([np.linspace(0.0, 1.2 * end, 20001), [end, end + 1e-6, np.nan]])
-    solved = solve_monotone(cam._theta_d, theta_d, theta_max)
-    ours = cam._fisheye_theta(theta_d)
+    solved = solve_monotone(lambda t: fisheye_radius(t, coeffs), theta_d, theta_max)
+    ours = fisheye_theta(theta_d, coeffs)
     assert np.array_equal(np.isnan(ours), np.isnan(solved))
     assert np.isnan(ours[-2:]).all() and np.isfinite(ours[theta_d <= end]).all()
     assert np.abs(ours - solved)[np.isfinite(solved)].max() < 1e-12

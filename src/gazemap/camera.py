@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FormatError, MissingFileError
-from .lens import fisheye_radius, fisheye_theta_max, fisheye_theta_table, radial_reach, solve_monotone
+from .lens import fisheye_radius, fisheye_theta, fisheye_theta_max, radial_reach
 
 __all__ = ["CameraModel", "THESIS_CAMERA", "load_camera"]
 
@@ -265,28 +265,10 @@ class CameraModel:
         """Largest theta up to which theta_d(theta) rises (the lens model's valid range)."""
         return fisheye_theta_max(tuple(self.dist_coeffs.tolist()))
 
-    def _fisheye_theta(self, theta_d: Array) -> Array:
-        """The angle theta of each distorted radius ``theta_d`` (NaN beyond the model's
-        range): two Newton steps from a table of the model (1e-7 rad off or less), settled
-        to rounding; where they do not settle (beyond the range, or next to its end, where
-        theta_d stops rising) the safeguarded solve.  A quarter to a third of that solve's
-        cost on the few hundred points that tracking undistorts at a time."""
-        table_d, table = fisheye_theta_table(tuple(self.dist_coeffs.tolist()))
-        x = np.interp(theta_d, table_d, table)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for _ in range(2):
-                f, df = self._theta_d(x)
-                x = np.clip(x - (f - theta_d) / df, 0.0, table[-1])
-        f, _ = self._theta_d(x)
-        unsettled = ~(np.abs(f - theta_d) <= 1e-12)  # NaN too
-        if unsettled.any():
-            x[unsettled] = solve_monotone(self._theta_d, theta_d[unsettled], float(table[-1]))
-        return x
-
     def _fisheye_rays(self, pts: Array) -> Array:
         dist = self._pixel_to_plane(pts)
         theta_d = np.hypot(dist[:, 0], dist[:, 1])
-        theta = self._fisheye_theta(theta_d)
+        theta = fisheye_theta(theta_d, self.dist_coeffs)
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(theta_d > 1e-15, np.sin(theta) / theta_d, 1.0)
         return np.column_stack([dist * s[:, None], np.cos(theta)])

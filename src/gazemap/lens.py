@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["radial_reach", "fisheye_radius", "fisheye_theta_max", "fisheye_theta_table", "solve_monotone"]
+__all__ = ["radial_reach", "fisheye_radius", "fisheye_theta", "fisheye_theta_max", "fisheye_theta_table",
+           "solve_monotone"]
 
 Array = NDArray[np.floating]
 
@@ -81,3 +82,27 @@ def solve_monotone(func: Any, target: Array, upper: float) -> Array:
         x = x_new
     fmax, _ = func(np.array([upper]))
     return np.where(target <= fmax[0] + 1e-12, x, np.nan)
+
+
+def fisheye_theta(theta_d: Array, coeffs: Array) -> Array:
+    """The angle theta of each distorted radius ``theta_d`` under the fisheye model of
+    ``coeffs`` (NaN beyond the model's range): two Newton steps from a table of the model
+    (1e-7 rad off or less), settled to rounding; where they do not settle (beyond the
+    range, or next to its end, where theta_d stops rising) the safeguarded solve.  A
+    quarter to a third of that solve's cost on the few hundred points that tracking
+    undistorts at a time."""
+    table_d, table = fisheye_theta_table(tuple(np.asarray(coeffs).tolist()))
+
+    def radius(t: Array) -> tuple[Array, Array]:
+        return fisheye_radius(t, coeffs)
+
+    x = np.interp(theta_d, table_d, table)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(2):
+            f, df = radius(x)
+            x = np.clip(x - (f - theta_d) / df, 0.0, table[-1])
+    f, _ = radius(x)
+    unsettled = ~(np.abs(f - theta_d) <= 1e-12)  # NaN too
+    if unsettled.any():
+        x[unsettled] = solve_monotone(radius, theta_d[unsettled], float(table[-1]))
+    return x
