@@ -17,7 +17,7 @@ from .homography import Estimate, estimate
 from .pixels import high_passed, match_levels
 from .prepared import PreparedReference
 from .state import Array, Context, RefState
-from .view import Warped, crop_box, outline_raw, validated, warp_reference
+from .view import Warped, crop_box, outline_raw, ref_maps, seen_raw, validated, warp_reference
 
 __all__ = ["Flow", "track", "keep_points", "seed_points", "seed_confirmed", "fit_points", "adopt",
            "flow_from_reference"]
@@ -88,13 +88,22 @@ def seed_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
     ok = np.isfinite(raw).all(axis=1)
     s.raw, s.ref = np.zeros((0, 1, 2), np.float32), np.zeros((0, 2))
     s.velocity, s.origin, s.coasted = s.raw.copy(), None, 0
+    partly = not ok.all()  # part of the outline out of the lens's sight
+    if partly:
+        raw = seen_raw(ctx, ref, s.ref_from_undistorted)
+        ok = np.isfinite(raw).all(axis=1)
     if ok.sum() < 3:
         return
     x0, y0, x1, y1 = crop_box(ctx, raw[ok], margin=0.0)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return
-    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    cv2.fillPoly(mask, [np.round(raw[ok] - [x0, y0]).astype(np.int32)], 255)
+    if partly:  # the crop's pixels that see the picture, from their reference coordinates
+        mx, my = ref_maps(ctx, s.ref_from_undistorted, x0, y0, x1, y1)
+        rw, rh = ref.reference.size
+        mask = ((mx >= 0) & (mx < rw) & (my >= 0) & (my < rh)).astype(np.uint8) * 255
+    else:
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.fillPoly(mask, [np.round(raw[ok] - [x0, y0]).astype(np.int32)], 255)
     mask = cv2.erode(mask, np.ones((5, 5), np.uint8))
     area = float(np.count_nonzero(mask))
     spacing = max(3.0, 0.5 * np.sqrt(area / ctx.cfg.track_points))

@@ -15,8 +15,9 @@ from .homography import Estimate, plausible
 from .prepared import PreparedReference
 from .state import Array, Context
 
-__all__ = ["Warped", "outline_raw", "raw_of", "region_box", "region_seen", "disagreement", "crop_box",
-           "box_around", "from_corners", "moved_by", "ref_maps", "warp_reference", "validated"]
+__all__ = ["Warped", "outline_raw", "seen_raw", "border_on", "raw_of", "region_box", "region_seen",
+           "disagreement", "crop_box", "box_around", "from_corners", "moved_by", "ref_maps", "warp_reference",
+           "validated"]
 
 
 class Warped(NamedTuple):
@@ -38,13 +39,58 @@ class Warped(NamedTuple):
 
 def outline_raw(ctx: Context, ref: PreparedReference, h: Array) -> Array:
     """The reference's outline in raw frame pixels, where ``h`` (``ref_from_undistorted``) puts
-    it."""
+    it (NaN where the lens does not see it)."""
     return raw_of(ctx, h, ref.outline)
 
 
+def seen_raw(ctx: Context, ref: PreparedReference, h: Array) -> Array:
+    """Raw frame points that bound what is seen of the reference where ``h`` puts it: its
+    outline, and, where part of the outline is out of the lens's sight (a picture seen
+    from close by, reaching past the view's horizon), the points of the frame's border
+    that see the picture, so that a box around them holds all of it that is in view."""
+    raw = outline_raw(ctx, ref, h)
+    seen = np.isfinite(raw).all(axis=1)
+    if seen.all() or not seen.any():
+        return raw
+    return np.vstack([raw[seen], border_on(ctx, ref, h)])
+
+
+def border_on(ctx: Context, ref: PreparedReference, h: Array, step: int = 8) -> Array:
+    """The points of the frame's border, every ``step`` px, whose rays meet the reference
+    (within its region) where ``h`` puts it, in front of the camera."""
+    w, hh = ctx.camera.width, ctx.camera.height
+    xs, ys = np.arange(0, w, step, dtype=np.float64), np.arange(0, hh, step, dtype=np.float64)
+    border = np.vstack([np.column_stack([xs, np.zeros_like(xs)]),
+                        np.column_stack([xs, np.full_like(xs, hh - 1)]),
+                        np.column_stack([np.zeros_like(ys), ys]),
+                        np.column_stack([np.full_like(ys, w - 1), ys])])
+    rays = ctx.camera.rays_from_raw(border)
+    on_ref = (rays @ ctx.p.T) @ h.T  # homogeneous reference points
+    front = np.sign(np.median((np.column_stack([ref.outline, np.ones(len(ref.outline))])
+                               @ np.linalg.inv(h).T)[:, 2]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = on_ref[:, :2] / on_ref[:, 2:3]
+    lo, hi = ref.region.min(axis=0), ref.region.max(axis=0)
+    hit = (np.sign(on_ref[:, 2]) == front) & np.all((xy >= lo) & (xy <= hi), axis=1)
+    return border[hit]
+
+
 def raw_of(ctx: Context, h: Array, ref_xy: Array) -> Array:
-    """Raw frame pixels of reference points ``ref_xy`` (N, 2) where ``h`` places them."""
-    return ctx.camera.raw_from_undistorted(apply(np.linalg.inv(h), ref_xy), ctx.p)
+    """Raw frame pixels of reference points ``ref_xy`` (N, 2) where ``h`` places them.
+
+    A picture seen from close by may reach past the undistorted view's horizon (more than
+    90 degrees off its axis, where a fisheye still sees it): its points there lie behind
+    the pinhole plane, and dividing by their negative depth would put them on the far
+    side of the view.  Where the points fall on both sides, each is projected along its
+    ray instead (the side most of them lie on taken as in front); NaN where the lens
+    does not see it."""
+    hom = np.column_stack([ref_xy, np.ones(len(ref_xy))]) @ np.linalg.inv(h).T
+    w = hom[:, 2]
+    ahead, behind = int(np.count_nonzero(w > 0)), int(np.count_nonzero(w < 0))
+    if not (ahead and behind):
+        return ctx.camera.raw_from_undistorted(apply(np.linalg.inv(h), ref_xy), ctx.p)
+    rays = (1.0 if ahead >= behind else -1.0) * hom @ np.linalg.inv(ctx.p).T
+    return ctx.camera.raw_from_rays(rays)
 
 
 def region_box(ctx: Context, ref: PreparedReference, h: Array, pad: float) -> tuple[int, int, int,
@@ -52,7 +98,7 @@ def region_box(ctx: Context, ref: PreparedReference, h: Array, pad: float) -> tu
     """The raw frame box (x0, y0, x1, y1) around the reference where ``h`` puts it, widened by
     ``pad`` of its size on every side and cut to the frame; None where less than 16 px of it
     is in view."""
-    raw = outline_raw(ctx, ref, h)
+    raw = seen_raw(ctx, ref, h)
     raw = raw[np.isfinite(raw).all(axis=1)]
     if len(raw) < 3:
         return None
@@ -138,7 +184,7 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
     its outline: the crop's origin (x0, y0), the crop, the warped image, the mask of
     where it holds the reference, and the reference coordinates of every crop pixel
     (None where too little of it is in view)."""
-    raw = outline_raw(ctx, ref, h)
+    raw = seen_raw(ctx, ref, h)
     ok = np.isfinite(raw).all(axis=1)
     if ok.sum() < 3:
         return None
