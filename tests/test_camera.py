@@ -64,12 +64,12 @@ def test_lattice_gives_each_node_its_undistorted_pixel(cam):
     p = cam.undistorted_camera_matrix()
     lattice = RawLattice(cam, p, step=8, tile=16)
     rng = np.random.default_rng(3)
-    for x0, y0, nx, ny in [(-13, -5, 40, 30), (0, 0, 1, 1), (cam.width - 7, cam.height - 130, 3, 20),
-                           *((int(rng.integers(-9, cam.width)), int(rng.integers(-9, cam.height)),
+    for i0, j0, nx, ny in [(-13, -5, 40, 30), (0, 0, 1, 1), (cam.width // 8 - 1, cam.height // 8 - 17, 3, 20),
+                           *((int(rng.integers(-2, cam.width // 8)), int(rng.integers(-2, cam.height // 8)),
                               int(rng.integers(1, 70)), int(rng.integers(1, 70))) for _ in range(20))]:
-        xx, yy = np.meshgrid(x0 + 8.0 * np.arange(nx), y0 + 8.0 * np.arange(ny))
+        xx, yy = np.meshgrid(8.0 * np.arange(i0, i0 + nx), 8.0 * np.arange(j0, j0 + ny))
         want = cam.undistorted_from_raw(np.column_stack([xx.ravel(), yy.ravel()]), p).reshape(ny, nx, 2)
-        got = lattice.grid(x0, y0, nx, ny)
+        got = lattice.grid(i0, j0, nx, ny)
         assert got.shape == (ny, nx, 2)
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
         if cam.model == "pinhole":
@@ -90,7 +90,7 @@ def test_lattice_gives_each_node_its_undistorted_pixel(cam):
     assert calls  # computed once ...
     asked = len(calls)
     np.testing.assert_array_equal(fresh.grid(-13, -5, 40, 30), first)
-    np.testing.assert_array_equal(fresh.grid(-5, 3, 20, 10), first[1:11, 1:21])  # ... and read from the tiles
+    np.testing.assert_array_equal(fresh.grid(-12, -4, 20, 10), first[1:11, 1:21])  # ... then read
     assert len(calls) == asked
 
 

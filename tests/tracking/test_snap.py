@@ -16,7 +16,7 @@ from gazemap.tracking.points import seed_points
 from gazemap.tracking.search import FrameFeatures
 from gazemap.tracking.snap import snap_dense, snap_points
 from gazemap.tracking.state import TRACKED, RefState
-from gazemap.tracking.view import warp_reference
+from gazemap.tracking.view import warp_reduced, warp_reference
 
 from .scenes import (
     FOLLOWED_FRAME_FROM_REF,
@@ -58,23 +58,45 @@ def test_tracked_homography_is_aligned_densely(texture, bound, noise_seed):
 
 @pytest.mark.parametrize("texture", [smooth_texture, noise_texture])
 def test_dense_alignment_of_a_picture_filling_the_view_works_on_a_bounded_image(texture, monkeypatch):
-    """A picture 620 px wide in view (385k crop pixels) is aligned on the crop reduced to
-    ``dense_max_px`` (131k), and lands within 0.1 % of its width; ECC never sees more."""
-    seen: list[int] = []
+    """A picture 620 px wide in view (385k crop pixels) is warped straight into the crop
+    reduced to ``dense_max_px`` (131k), aligned there coarse to fine (first on 32k
+    pixels, then at most ``dense_fine_iterations`` on the 131k), and lands within 0.1 %
+    of its width; ECC never sees more."""
+    seen: list[tuple[int, int]] = []
     ecc = cv2.findTransformECC
 
-    def counted(template, image, *args):
-        seen.append(template.size)
-        return ecc(template, image, *args)
+    def counted(template, image, warp, motion, criteria, *args):
+        seen.append((template.size, criteria[1]))
+        return ecc(template, image, warp, motion, criteria, *args)
 
     monkeypatch.setattr(cv2, "findTransformECC", counted)
     ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture, 1, scale=1.2)
-    view = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
-    assert view.crop.size > 2.5 * ctx.cfg.dense_max_px
-    assert snap_dense(ctx, prepared, state, view)
-    assert seen and max(seen) <= ctx.cfg.dense_max_px
+    full = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
+    assert full.crop.size > 2.5 * ctx.cfg.dense_max_px
+    view, small_from_crop = warp_reduced(ctx, prepared, state.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    assert ctx.cfg.dense_max_px * 0.98 < view.crop.size <= ctx.cfg.dense_max_px
+    assert snap_dense(ctx, prepared, state, view, small_from_crop)
+    assert len(seen) == 2
+    assert seen[0][0] <= ctx.cfg.dense_coarse_px and seen[0][1] == ctx.cfg.snap_dense_iterations
+    assert seen[1][0] == view.crop.size and seen[1][1] == ctx.cfg.dense_fine_iterations
     assert off_px(state, frame_from_ref) < 0.001 * 512 * 1.2  # frame px
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)
+
+
+def test_a_reduced_view_samples_the_full_views_maps_at_its_pixels():
+    """The reduced view's reference coordinates are the full view's at the centres of the
+    blocks its pixels average (``small_from_crop``), and its crop the full crop averaged."""
+    ctx, prepared, _, gray, _, state = drifted_view(noise_texture, 1, scale=1.2)
+    full = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
+    view, small_from_crop = warp_reduced(ctx, prepared, state.ref_from_undistorted, gray, 40000)
+    assert view.origin == full.origin and view.crop.size <= 40000
+    hh, ww = view.crop.shape
+    u, v = np.meshgrid(np.arange(0, ww, 7), np.arange(0, hh, 7))
+    at = apply(np.linalg.inv(small_from_crop), np.column_stack([u.ravel(), v.ravel()]).astype(float))
+    want_x = cv2.remap(full.mx, at[:, 0:1].astype(np.float32), at[:, 1:2].astype(np.float32), cv2.INTER_LINEAR)
+    np.testing.assert_allclose(view.mx[v, u].ravel(), want_x.ravel(), atol=0.02)  # reference px
+    np.testing.assert_array_equal(view.crop, cv2.resize(full.crop, (ww, hh), interpolation=cv2.INTER_AREA))
+    assert warp_reduced(ctx, prepared, state.ref_from_undistorted, gray, full.crop.size)[1] is None
 
 
 def test_dense_alignment_of_a_tracked_frame_fails_where_someone_is_in_front():

@@ -18,7 +18,7 @@ from .state import Array, ChunkState, Context, RefState
 from .view import outline_raw, warp_reference
 
 __all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_ecc", "ecc_pairs",
-           "polish_dense", "aligned_smeared", "whole_aligned", "distinctness"]
+           "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned", "distinctness"]
 
 
 def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8], levels: int = 2,
@@ -149,16 +149,11 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     crop reduced by :func:`reduced` and ``small_from_crop``), ``warped`` and ``crop``
     are the reduced images and the alignment is carried back to the crop's pixels."""
     mask, small_from_crop = small if small is not None else (inside, np.eye(3))
-    warp = np.eye(3, dtype=np.float32)
     most = ctx.cfg.dense_iterations if iterations is None else iterations
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, most, 1e-5)
-    try:
-        cc, warp = cv2.findTransformECC(warped, crop, warp, cv2.MOTION_HOMOGRAPHY, crit, mask, 5)
-    except cv2.error:
+    found = coarse_to_fine(ctx, warped, crop, mask, most)
+    if found is None or found[0] < ctx.cfg.blur_min_correlation:
         return None
-    if cc < ctx.cfg.blur_min_correlation:
-        return None
-    warp = np.linalg.inv(small_from_crop) @ warp.astype(np.float64) @ small_from_crop
+    warp = np.linalg.inv(small_from_crop) @ found[1] @ small_from_crop
     hh, ww = inside.shape
     # on whole crop pixels, where the maps give each point's reference coordinates
     n = ctx.cfg.dense_grid
@@ -170,6 +165,41 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
         return None
     frame_xy = apply(warp, np.column_stack([cx, cy])) + [x0, y0]
     return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
+
+
+def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
+         mask: NDArray[np.uint8], warp: Array, iterations: int) -> tuple[float, Array] | None:
+    """One ECC alignment (homography) from ``warp``: its coefficient and the warp, None
+    where it fails."""
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
+    try:
+        cc, found = cv2.findTransformECC(warped, crop, warp.astype(np.float32), cv2.MOTION_HOMOGRAPHY,
+                                         crit, mask, 5)
+    except cv2.error:
+        return None
+    return float(cc), found.astype(np.float64)
+
+
+def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
+                   crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8],
+                   iterations: int) -> tuple[float, Array] | None:
+    """ECC's homography from ``warped`` to ``crop`` (same size, ``mask`` on ``warped``)
+    and its coefficient; None where it fails.  Images of more than twice
+    ``dense_coarse_px`` pixels are aligned first on their reduction to that many, then
+    by at most ``dense_fine_iterations`` at full size from there: each iteration costs
+    in proportion to the pixels, and one that starts within a pixel of the answer
+    needs few."""
+    scale = work_scale(mask.shape, ctx.cfg.dense_coarse_px)
+    if scale > 0.5 ** 0.5:
+        return _ecc(warped, crop, mask, np.eye(3), iterations)
+    (w_small, c_small), small = reduced((warped, crop), mask, scale)
+    assert small is not None
+    s_mask, small_from_crop = small
+    coarse = _ecc(w_small, c_small, s_mask, np.eye(3), iterations)
+    if coarse is None:
+        return None
+    start = np.linalg.inv(small_from_crop) @ coarse[1] @ small_from_crop
+    return _ecc(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations)
 
 
 def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:

@@ -227,6 +227,13 @@ class TrackerConfig:
     the crop reduced to this many pixels, and the alignment carried back to full size, so
     that its cost stays bounded whatever the reference's size in view; smaller crops are
     aligned at full size, since any reduction costs precision."""
+    dense_coarse_px: int = 32768
+    """A dense alignment on more than twice this many pixels (count) is found first on the
+    images reduced to this many, then refined at full working size by at most
+    ``dense_fine_iterations``: an ECC iteration's cost grows with the pixels, and one
+    started within a pixel of the answer needs few."""
+    dense_fine_iterations: int = 2
+    """Most ECC iterations at full working size after the reduced alignment (count)."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment
     to count: a registration polished after its corners, a smeared frame in backfill, or

@@ -58,7 +58,7 @@ def reduced(images: tuple[NDArray[Any], ...], inside: NDArray[np.uint8],
     if scale >= 1.0:
         return images, None
     hh, ww = inside.shape
-    size = (max(1, round(ww * scale)), max(1, round(hh * scale)))
+    size = (max(1, int(ww * scale)), max(1, int(hh * scale)))
     sx, sy = size[0] / ww, size[1] / hh
     small = tuple(cv2.resize(img, size, interpolation=cv2.INTER_AREA) for img in images)
     mask = (cv2.resize(inside, size, interpolation=cv2.INTER_AREA) >= 255).astype(np.uint8) * 255

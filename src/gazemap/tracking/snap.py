@@ -8,24 +8,34 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry import apply
 from .align import ecc_pairs
-from .pixels import flattened, match_levels, reduced, ref_coords, work_scale
+from .pixels import flattened, match_levels, ref_coords
 from .points import fit_points, flow_from_reference
 from .prepared import PreparedReference
-from .state import Context, RefState
-from .view import Warped, warp_reference
+from .state import Array, Context, RefState
+from .view import Warped, warp_reduced, warp_reference
 
 __all__ = ["snap_tracked", "snap_points", "snap_dense"]
 
 
 def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
     """Align a tracked frame to the reference itself: densely where that holds
-    (:func:`snap_dense`, with ``snap_dense``), else by its tracked points
-    (:func:`snap_points`); both from one view of the reference warped in by the tracked
-    homography, which a failed dense alignment leaves as it was."""
+    (:func:`snap_dense`, with ``snap_dense``, on a view of at most ``dense_max_px``
+    pixels), else by its tracked points (:func:`snap_points`, on the full view); both
+    from the reference warped in by the tracked homography, which a failed dense
+    alignment leaves as it was."""
     assert s.ref_from_undistorted is not None
-    view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
-    if view is not None and not (ctx.cfg.snap_dense and snap_dense(ctx, ref, s, view)):
+    if ctx.cfg.snap_dense:
+        small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+        if small is None:
+            return
+        if snap_dense(ctx, ref, s, *small):
+            return
+        view = small[0] if small[1] is None else warp_reference(ctx, ref, s.ref_from_undistorted, gray)
+    else:
+        view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
+    if view is not None:
         snap_points(ctx, ref, s, gray, view)
 
 
@@ -58,24 +68,26 @@ def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
         s.ref_from_undistorted = est.h
 
 
-def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped) -> bool:
+def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped,
+               small_from_crop: Array | None = None) -> bool:
     """Align the reference densely (ECC) from where tracking put it, both images
     divided by their blur of ``snap_dense_flatten_px`` (vignetting's shading out), and
     take the homography of that alignment (the tracked points are followed on as
-    before); False where it fails, ``s.ref_from_undistorted`` then as it was.  ``view`` as for
-    :func:`snap_points`."""
+    before); False where it fails, ``s.ref_from_undistorted`` then as it was.  ``view``:
+    the reference warped into the frame by ``s.ref_from_undistorted``
+    (:func:`warp_reduced`), reduced by ``small_from_crop`` where that is given."""
     (x0, y0), crop, warped, inside, mx, my = view
     # the frame fills the warped image around the picture, so that the blur divided
     # out near its outline is the frame's there too
     filled = np.where(inside > 0, match_levels(warped, crop, inside > 0), crop)
-    scale = work_scale(inside.shape, ctx.cfg.dense_max_px)
-    (filled, crop), small = reduced((filled, crop), inside, scale)
+    scale = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
     sigma = ctx.cfg.snap_dense_flatten_px * scale
     pairs = ecc_pairs(ctx, flattened(filled, sigma), flattened(crop, sigma), inside, mx, my,
-                            x0, y0, ctx.cfg.snap_dense_iterations, small)
+                      0, 0, ctx.cfg.snap_dense_iterations)
     if pairs is None:
         return False
-    est, _ = fit_points(ctx, ref, *pairs, ctx.cfg.min_inliers)
+    frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
+    est, _ = fit_points(ctx, ref, frame_xy + [x0, y0], pairs[1], ctx.cfg.min_inliers)
     if est:
         s.ref_from_undistorted = est.h
     return bool(est)

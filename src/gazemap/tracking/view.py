@@ -12,12 +12,13 @@ from numpy.typing import NDArray
 
 from ..geometry import apply
 from .homography import Estimate, plausible
+from .pixels import work_scale
 from .prepared import PreparedReference
 from .state import Array, Context
 
 __all__ = ["Warped", "outline_raw", "seen_raw", "border_on", "raw_of", "region_box", "region_seen",
            "disagreement", "crop_box", "box_around", "from_corners", "moved_by", "ref_maps", "warp_reference",
-           "validated"]
+           "warp_reduced", "validated"]
 
 
 class Warped(NamedTuple):
@@ -55,16 +56,10 @@ def seen_raw(ctx: Context, ref: PreparedReference, h: Array) -> Array:
     return np.vstack([raw[seen], border_on(ctx, ref, h)])
 
 
-def border_on(ctx: Context, ref: PreparedReference, h: Array, step: int = 8) -> Array:
-    """The points of the frame's border, every ``step`` px, whose rays meet the reference
-    (within its region) where ``h`` puts it, in front of the camera."""
-    w, hh = ctx.camera.width, ctx.camera.height
-    xs, ys = np.arange(0, w, step, dtype=np.float64), np.arange(0, hh, step, dtype=np.float64)
-    border = np.vstack([np.column_stack([xs, np.zeros_like(xs)]),
-                        np.column_stack([xs, np.full_like(xs, hh - 1)]),
-                        np.column_stack([np.zeros_like(ys), ys]),
-                        np.column_stack([np.full_like(ys, w - 1), ys])])
-    rays = ctx.camera.rays_from_raw(border)
+def border_on(ctx: Context, ref: PreparedReference, h: Array) -> Array:
+    """The points of the frame's border, every ``lattice.step`` px, whose rays meet the
+    reference (within its region) where ``h`` puts it, in front of the camera."""
+    border, rays = ctx.lattice.border()
     on_ref = (rays @ ctx.p.T) @ h.T  # homogeneous reference points
     front = np.sign(np.median((np.column_stack([ref.outline, np.ones(len(ref.outline))])
                                @ np.linalg.inv(h).T)[:, 2]))
@@ -162,18 +157,25 @@ def moved_by(ctx: Context, ref: PreparedReference, h: Array, affine: Array) -> A
     return None if out is None else out / out[2, 2]
 
 
-def ref_maps(ctx: Context, h: Array, x0: int, y0: int, x1: int, y1: int) -> tuple[NDArray[np.float32],
-             NDArray[np.float32]]:
-    """Reference pixel of every raw pixel of a crop, from a coarse grid (smooth) whose
-    nodes sit on every ``lattice.step``-th pixel from the crop's corner."""
+def ref_maps(ctx: Context, h: Array, x0: int, y0: int, x1: int, y1: int,
+             size: tuple[int, int] | None = None) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Reference pixel of every raw pixel of a crop, interpolated from the lattice's
+    nodes around it (every ``lattice.step``-th pixel of the frame; the map is smooth), so
+    that crops anywhere share the nodes' undistortion.  With ``size`` (width, height),
+    of the crop's pixels reduced to that size instead (pixel centres at the centres of
+    the crop's blocks, as :func:`~gazemap.tracking.pixels.reduced` has them)."""
     step = ctx.lattice.step
-    nx, ny = -(-(x1 + step - x0) // step), -(-(y1 + step - y0) // step)
-    ref = apply(h, ctx.lattice.grid(x0, y0, nx, ny).reshape(-1, 2))
+    i0, j0 = x0 // step, y0 // step
+    nx, ny = (x1 - 1) // step + 2 - i0, (y1 - 1) // step + 2 - j0
+    ref = apply(h, ctx.lattice.grid(i0, j0, nx, ny).reshape(-1, 2))
     ref = np.nan_to_num(ref, nan=-1e4).reshape(ny, nx, 2).astype(np.float32)
-    # the coarse grid's nodes sit at crop pixels 0, step, 2*step...; sample it there
-    fx = (np.arange(x1 - x0, dtype=np.float32) / step)
-    fy = (np.arange(y1 - y0, dtype=np.float32) / step)
-    mxg, myg = np.meshgrid(fx, fy)
+    ww, hh = size if size is not None else (x1 - x0, y1 - y0)
+    # reduced pixel u is crop pixel (u + 0.5) * (x1 - x0) / ww - 0.5, at lattice
+    # coordinate (x0 + that) / step - i0
+    xs = (np.arange(ww, dtype=np.float64) + 0.5) * ((x1 - x0) / ww) - 0.5
+    ys = (np.arange(hh, dtype=np.float64) + 0.5) * ((y1 - y0) / hh) - 0.5
+    mxg, myg = np.meshgrid(((x0 + xs - i0 * step) / step).astype(np.float32),
+                           ((y0 + ys - j0 * step) / step).astype(np.float32))
     mx = cv2.remap(ref[..., 0], mxg, myg, cv2.INTER_LINEAR)
     my = cv2.remap(ref[..., 1], mxg, myg, cv2.INTER_LINEAR)
     return mx, my
@@ -184,6 +186,43 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
     its outline: the crop's origin (x0, y0), the crop, the warped image, the mask of
     where it holds the reference, and the reference coordinates of every crop pixel
     (None where too little of it is in view)."""
+    box = _crop_around(ctx, ref, h)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
+    return _warped(ctx, ref, (x0, y0), gray[y0:y1, x0:x1], mx, my, ctx.cfg.view_erode_px, 1.0)
+
+
+def warp_reduced(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8],
+                 max_px: int) -> tuple[Warped, Array | None] | None:
+    """:func:`warp_reference` on at most ``max_px`` pixels: a larger crop reduced (area
+    averaging), the reference sampled from its pyramid straight at the reduced pixels,
+    so that the cost does not grow with the reference's size in view; with
+    ``small_from_crop``, the homography from the crop's pixels to the reduced ones
+    (None where the crop was small enough)."""
+    box = _crop_around(ctx, ref, h)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    scale = work_scale((y1 - y0, x1 - x0), max_px)
+    if scale >= 1.0:
+        mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
+        view = _warped(ctx, ref, (x0, y0), gray[y0:y1, x0:x1], mx, my, ctx.cfg.view_erode_px, 1.0)
+        return None if view is None else (view, None)
+    size = (max(1, int((x1 - x0) * scale)), max(1, int((y1 - y0) * scale)))
+    sx, sy = size[0] / (x1 - x0), size[1] / (y1 - y0)
+    mx, my = ref_maps(ctx, h, x0, y0, x1, y1, size)
+    crop = cv2.resize(gray[y0:y1, x0:x1], size, interpolation=cv2.INTER_AREA)
+    side = max(3, round(ctx.cfg.view_erode_px * scale))
+    view = _warped(ctx, ref, (x0, y0), crop, mx, my, side, sx * sy)
+    small_from_crop = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+    return None if view is None else (view, small_from_crop)
+
+
+def _crop_around(ctx: Context, ref: PreparedReference, h: Array) -> tuple[int, int, int, int] | None:
+    """The crop box (x0, y0, x1, y1) around the reference's part in view by ``h``, None
+    where too little of it is."""
     raw = seen_raw(ctx, ref, h)
     ok = np.isfinite(raw).all(axis=1)
     if ok.sum() < 3:
@@ -191,7 +230,14 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
     x0, y0, x1, y1 = crop_box(ctx, raw[ok], margin=0.0)
     if x1 - x0 < ctx.cfg.min_crop_px or y1 - y0 < ctx.cfg.min_crop_px:
         return None
-    mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
+    return x0, y0, x1, y1
+
+
+def _warped(ctx: Context, ref: PreparedReference, origin: tuple[int, int], crop: NDArray[np.uint8],
+            mx: NDArray[np.float32], my: NDArray[np.float32], side: int, area: float) -> Warped | None:
+    """The reference sampled at maps ``mx``, ``my`` from the level of its pyramid nearest
+    their pixel spacing, its mask eroded by a ``side`` square; None where that holds
+    fewer than ``min_view_pixels`` (times ``area``, the pixels' share of a crop pixel)."""
     step = np.hypot(np.diff(mx[mx.shape[0] // 2]), np.diff(my[my.shape[0] // 2]))
     level = int(np.clip(np.floor(np.log2(max(float(np.nanmedian(step)), 1.0))), 0,
                         len(ref.pyramid) - 1))
@@ -204,11 +250,10 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
         outside = cv2.remap(ref.reference.mask, mx, my, cv2.INTER_NEAREST,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0) == 0
         inside[outside] = 0
-    side = ctx.cfg.view_erode_px
     inside = cv2.erode(inside, np.ones((side, side), np.uint8))
-    if np.count_nonzero(inside) < ctx.cfg.min_view_pixels:
+    if np.count_nonzero(inside) < ctx.cfg.min_view_pixels * area:
         return None
-    return Warped((x0, y0), gray[y0:y1, x0:x1], warped, inside, mx, my)
+    return Warped(origin, crop, warped, inside, mx, my)
 
 
 def validated(ctx: Context, est: Estimate, ref: PreparedReference, seen: Array | None = None) -> Estimate:
