@@ -63,7 +63,8 @@ def _statuses(result) -> str:
     return ", ".join(f"{k} {v:.1%}" for k, v in shares.items())
 
 
-def _cut(rec, name: str, out: Path) -> Path:
+def cut_reference(rec, name: str, out: Path) -> Path:
+    """The reference photo of recording ``name`` (CUTS: a box of one of its frames), written into ``out``."""
     frame, (x0, y0, x1, y1) = CUTS[name]
     with VideoReader(rec.video_path) as reader:
         img = reader.read(frame, gray=False)
@@ -89,7 +90,7 @@ def _keyframe(name: str, rec, turns: int) -> None:
 
 
 def _reference(name: str, rec, turns: int, tmp: Path) -> None:
-    ref = load_reference(_cut(rec, name, tmp))
+    ref = load_reference(cut_reference(rec, name, tmp))
     s, result = _timed(lambda: map_recording(rec, [ref]), turns)
     ns, naive = _timed(lambda: naive_map(rec, [ref]), turns)
     print(f"| {name} | cut {ref.size[0]}x{ref.size[1]} | {rec.frame_count} | {rec.size[0]}x{rec.size[1]} | "

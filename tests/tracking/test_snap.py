@@ -73,7 +73,8 @@ def test_dense_alignment_of_a_picture_filling_the_view_works_on_a_bounded_image(
     ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture, 1, scale=1.2)
     full = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
     assert full.crop.size > 2.5 * ctx.cfg.dense_max_px
-    view, small_from_crop = warp_reduced(ctx, prepared, state.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    h = state.ref_from_undistorted
+    view, small_from_crop = warp_reduced(ctx, prepared, h, gray, ctx.cfg.dense_max_px)
     assert ctx.cfg.dense_max_px * 0.98 < view.crop.size <= ctx.cfg.dense_max_px
     assert snap_dense(ctx, prepared, state, view, small_from_crop)
     assert len(seen) == 2
@@ -93,7 +94,8 @@ def test_a_reduced_view_samples_the_full_views_maps_at_its_pixels():
     hh, ww = view.crop.shape
     u, v = np.meshgrid(np.arange(0, ww, 7), np.arange(0, hh, 7))
     at = apply(np.linalg.inv(small_from_crop), np.column_stack([u.ravel(), v.ravel()]).astype(float))
-    want_x = cv2.remap(full.mx, at[:, 0:1].astype(np.float32), at[:, 1:2].astype(np.float32), cv2.INTER_LINEAR)
+    at = at.astype(np.float32)
+    want_x = cv2.remap(full.mx, at[:, 0:1], at[:, 1:2], cv2.INTER_LINEAR)
     np.testing.assert_allclose(view.mx[v, u].ravel(), want_x.ravel(), atol=0.02)  # reference px
     np.testing.assert_array_equal(view.crop, cv2.resize(full.crop, (ww, hh), interpolation=cv2.INTER_AREA))
     assert warp_reduced(ctx, prepared, state.ref_from_undistorted, gray, full.crop.size)[1] is None

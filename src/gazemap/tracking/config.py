@@ -232,7 +232,7 @@ class TrackerConfig:
     images reduced to this many, then refined at full working size by at most
     ``dense_fine_iterations``: an ECC iteration's cost grows with the pixels, and one
     started within a pixel of the answer needs few."""
-    dense_fine_iterations: int = 2
+    dense_fine_iterations: int = 3
     """Most ECC iterations at full working size after the reduced alignment (count)."""
     blur_min_correlation: float = 0.95
     """Smallest correlation of the frame with the warped reference for a dense alignment

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "flattened",
+__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "flattened", "wide_blur",
            "ref_coords"]
 
 Array = NDArray[np.floating]
@@ -70,7 +70,23 @@ def flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:
     """``img`` over its Gaussian blur of ``sigma`` px: the shading of a lens's vignetting
     (a gain that changes slowly across the view) divided out."""
     f = img.astype(np.float32)
-    return f / np.maximum(cv2.GaussianBlur(f, (0, 0), sigma), 1.0)
+    return f / np.maximum(wide_blur(f, sigma), np.float32(1.0))
+
+
+def wide_blur(img: NDArray[np.float32], sigma: float) -> NDArray[np.float32]:
+    """Gaussian blur of ``sigma`` px; one of 6 px or more on an image of 6 ``sigma`` or
+    more a side computed on ``img`` reduced by a third of ``sigma`` (area averaging, the
+    reduction's own spread taken off the blur) and enlarged back, so that its cost does
+    not grow with ``sigma``: within 0.1 % of the full blur at the median pixel, 2 % at
+    the worst inside, more within 2 ``sigma`` of the border (hence not on smaller
+    images, which are cheap to blur in full)."""
+    k = int(sigma // 3)
+    hh, ww = img.shape[:2]
+    if k < 2 or min(hh, ww) < 6 * sigma:
+        return cv2.GaussianBlur(img, (0, 0), sigma)
+    small = cv2.resize(img, (max(1, ww // k), max(1, hh // k)), interpolation=cv2.INTER_AREA)
+    blurred = cv2.GaussianBlur(small, (0, 0), float(np.sqrt(max(sigma * sigma - k * k / 4.0, 0.25))) / k)
+    return cv2.resize(blurred, (ww, hh), interpolation=cv2.INTER_LINEAR)
 
 
 def ref_coords(mx: NDArray[np.float32], my: NDArray[np.float32],
