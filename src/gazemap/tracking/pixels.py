@@ -70,7 +70,7 @@ def flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:
     """``img`` over its Gaussian blur of ``sigma`` px: the shading of a lens's vignetting
     (a gain that changes slowly across the view) divided out."""
     f = img.astype(np.float32)
-    return f / np.maximum(wide_blur(f, sigma), np.float32(1.0))
+    return (f / np.maximum(wide_blur(f, sigma), 1.0)).astype(np.float32, copy=False)
 
 
 def wide_blur(img: NDArray[np.float32], sigma: float) -> NDArray[np.float32]:
