@@ -59,7 +59,7 @@ if method == "gazemap":
 seconds = time.perf_counter() - t
 if cut:
     mapped = result.gaze["status"].to_numpy() == "mapped"
-    xy = result.per_reference[refs[0].name][["x", "y"]].to_numpy()
+    xy = result.per_reference[refs[0].name][["x", "y"]].to_numpy(dtype=float, copy=True)
     xy[~mapped] = float("nan")
     print(json.dumps({{"fps": rec.frame_count / seconds, "xy": xy.tolist(), "width": refs[0].size[0]}}))
 else:
@@ -86,7 +86,9 @@ def _run(rec: Path, method: str, cut: Path | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         code = _JOB.format(bench=str(Path(__file__).parent), rec=str(rec), method=method,
                            out=str(Path(tmp) / "o"), cut=str(cut) if cut else "")
-        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"{method} on {rec}: {done.stderr.strip().splitlines()[-1]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
