@@ -66,7 +66,7 @@ def image_corners(size: tuple[int, int]) -> Array:
 
 def edge_turns(corners: Array) -> Array:
     """The cross product of each edge of outlines (..., 4, 2) with the next: all positive
-    where the corners run TL TR BR BL in image coordinates (y down), all negative where
+    where the corners go TL TR BR BL in image coordinates (y down), all negative where
     mirrored, mixed where the outline is not convex."""
     edges = np.roll(corners, -1, axis=-2) - corners
     nxt = np.roll(edges, -1, axis=-2)
