@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
-from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, patch_scores
+from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, level_fit, patch_scores
 
 
 def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,3 +157,45 @@ def test_reference_pyramid_samples_where_asked():
     xy = np.array([[40.0, 30.0], [101.0, 20.0], [180.5, 33.0]])
     for scale in (1.0, 2.0, 4.0, 8.0):
         np.testing.assert_allclose(pyramid.sample(xy, scale), xy[:, 0], atol=0.05)
+
+
+def _flat_patch_scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A textured reference with a flat dark patch (grey 20, 120 px square at reference
+    (240..360, 140..260)), seen at gain 0.8 and offset 20 (the frame's exposure), moved by
+    (300, 150) px."""
+    ref, _, _ = _scene()
+    ref = ref.copy()
+    ref[140:260, 240:360] = 20
+    seen = np.clip(ref.astype(np.float32) * 0.8 + 20, 0, 255).astype(np.uint8)
+    gray, ref_from_frame = _seen(seen)
+    return ref, gray, ref_from_frame
+
+
+def test_level_fit_finds_the_frames_exposure_despite_something_in_front():
+    """The frame's grey levels as a function of the reference's: gain 0.8, offset 20, with
+    a fifth of the picture hidden by a bright coat."""
+    ref, gray, ref_from_frame = _flat_patch_scene()
+    gray[150:270, 300:420] = 200
+    camera = CameraModel.ideal(1280, 720)
+    gain, offset, spread = level_fit(gray.astype(np.float32), ReferencePyramid(ref), ref_from_frame,
+                                     camera, camera.undistorted_camera_matrix())
+    assert gain == pytest.approx(0.8, abs=0.05) and offset == pytest.approx(20, abs=4)
+    assert spread < 6  # grey levels
+
+
+@pytest.mark.parametrize(("coat", "level_ratio", "hidden"), [(None, 1.5, False), (90, 1.5, True),
+                                                             (90, 0.0, False), (40, 1.5, False)])
+def test_a_flat_patch_under_another_shade_is_hidden(coat, level_ratio, hidden):
+    """A smooth coat (grey 90, as flat as the patch) in front of the reference's flat dark
+    patch, which the frame shows at 36 (0.8 x 20 + 20): no correlation can judge it, and
+    it is not busy; its shade, 2.5x the predicted level, tells it (unless the level check
+    is off).  A coat of 40, near the predicted level, passes."""
+    ref, gray, ref_from_frame = _flat_patch_scene()
+    if coat is not None:
+        gray[290 + 10:410 - 10, 540 + 10:660 - 10] = coat
+    camera = CameraModel.ideal(1280, 720)
+    config = OcclusionConfig(level_ratio=level_ratio)
+    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
+                     camera.undistorted_camera_matrix(), np.array([[600.0, 350.0], [450.0, 250.0]]), config)
+    assert (s[0] < config.threshold) == hidden
+    assert s[1] == pytest.approx(1.0, abs=0.01)  # on the texture, beside the coat

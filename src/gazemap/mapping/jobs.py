@@ -52,7 +52,7 @@ def cache_keys(rec: Recording, references: Sequence[Reference], config: MapConfi
     read it) and on every setting but those in ``NOT_KEYED``, as they take effect
     (settings left to the mode settled as against reference images, unless settled before)."""
     settled = replace(config, tracker=config.tracker.settled(keyframe=False))
-    common = digest("anchor-v19", recording_digest(rec), keyed_settings(settled))
+    common = digest("anchor-v20", recording_digest(rec), keyed_settings(settled))
     return {r.name: digest(common, reference_digest(r)) for r in references}
 
 

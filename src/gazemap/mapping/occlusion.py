@@ -33,7 +33,7 @@ from ..geometry import apply
 from ..tracking.config import TrackerConfig
 from .aoi import AOI
 
-__all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "patch_scores"]
+__all__ = ["OcclusionConfig", "ReferencePyramid", "edge_sides", "level_fit", "patch_scores"]
 
 Array = NDArray[np.floating]  # float64 mostly; float32 where OpenCV gives it
 _BLUR_SHARES = TrackerConfig().blur_shares
@@ -64,6 +64,17 @@ class OcclusionConfig:
     """Reference patches with less grey-level spread than this are flat (grey levels)."""
     busy_frame_std: float = 14.0
     """A frame patch over a flat reference with more spread than this is hidden (grey levels)."""
+    level_ratio: float = 1.5
+    """A frame patch over a flat reference is hidden where its mean lies beyond this factor
+    of the level the reference predicts there, either way, and more than ``level_margin``
+    plus ``level_spreads`` robust deviations of the fit off it: the frame's levels are
+    fitted to the reference's over the whole picture in view (:func:`level_fit`), so a
+    coat in front of a flat patch is told by its shade, while vignetting and uneven light
+    widen the fit's deviation (ratio; 0 = no level check)."""
+    level_margin: float = 8.0
+    """See ``level_ratio`` (grey levels)."""
+    level_spreads: float = 3.0
+    """See ``level_ratio`` (robust standard deviations of the fit, count)."""
     edge_below: float = 0.8
     """Patches scoring below this are tried for an outline of something in front (NCC;
     -1 = never)."""
@@ -124,7 +135,8 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     if len(gaze_raw) == 0:
         return np.zeros(0)
     args = (frame.astype(np.float32), ref, ref_from_undistorted, camera, p)
-    score = _scores(args, gaze_raw, config, None)
+    levels = level_fit(*args) if config.level_ratio > 0 else None
+    score = _scores(args, gaze_raw, config, None, levels)
     if motion is None or not (low := np.nonzero(score < config.threshold)[0]).size:
         return score
     smeared = np.full(len(low), -np.inf)
@@ -144,21 +156,23 @@ _Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, CameraModel, Array
 the undistorted view's camera matrix, as the scoring functions take them."""
 
 
-def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None) -> Array:
+def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None,
+            levels: tuple[float, float, float] | None = None) -> Array:
     """:func:`patch_scores` without the second look through motion blur; with ``smear``
-    (raw px, a vector) the reference smeared along it and no split along an outline."""
+    (raw px, a vector) the reference smeared along it and no split along an outline;
+    ``levels``: the frame's grey levels as a function of the reference's (:func:`level_fit`)."""
     camera = args[3]  # args: frame, reference pyramid, ref_from_undistorted, camera, p
     r = config.radius_px * (camera.width / 1280.0)
-    score = _scores_at(*args, gaze_raw, r, config, smear=smear)
+    score = _scores_at(*args, gaze_raw, r, config, smear=smear, levels=levels)
     if config.inner_share > 0:
         r_in = config.inner_share * r
-        inner = _scores_at(*args, gaze_raw, r_in, config, smear=smear)
+        inner = _scores_at(*args, gaze_raw, r_in, config, smear=smear, levels=levels)
         d = config.inner_shift_px * (camera.width / 1280.0)
         if d > 0 and (low := np.nonzero(inner < config.threshold)[0]).size:
             # the centred place is scored again with the others: the reference's pyramid
             # level follows the scale of the samples scored together
             shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
-            inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear)
+            inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear, levels)
         score = np.minimum(score, inner)
     if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
         return score
@@ -172,7 +186,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
                camera: CameraModel, p: Array, gaze_raw: Array, r: float, config: OcclusionConfig,
                frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
-               smear: Array | None = None) -> Array:
+               smear: Array | None = None, levels: tuple[float, float, float] | None = None) -> Array:
     """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
     the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
     reference's, the reference smeared along ``smear`` (raw px; None = sharp).  A smeared
@@ -186,7 +200,7 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     for shift in frame_shifts:
         at = raw + np.asarray(shift)
         frame_vals = sample_points(frame, at[:, 0], at[:, 1], border=np.nan).reshape(n, -1)
-        best = np.maximum(best, [_similarity(a, b, weight, config, sharp=smear is None)
+        best = np.maximum(best, [_similarity(a, b, weight, config, sharp=smear is None, levels=levels)
                                  for a, b in zip(frame_vals, ref_vals, strict=True)])
     return best
 
@@ -287,26 +301,77 @@ def _spread(m: Array) -> Array:
 
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
-                config: OcclusionConfig, sharp: bool = True) -> float:
-    """Correlation of two patches, weighted towards the gaze point at their centre.  Where
-    too little of the patch is on both images, or the reference patch is flat
-    (``flat_ref_std``), the sharp reference's score is 1, or for a flat one 0 where the
-    frame patch is busy (``busy_frame_std``); a smeared reference's (not ``sharp``) is
-    -inf: what it cannot judge must not pass as seen."""
+                config: OcclusionConfig, sharp: bool = True,
+                levels: tuple[float, float, float] | None = None) -> float:
+    """Correlation of two patches (frame ``a``, reference ``b``), weighted towards the
+    gaze point at their centre.  Where too little of the patch is on both images, or the
+    reference patch is flat (``flat_ref_std``), the sharp reference's score is 1, or for
+    a flat one 0 where the frame patch is busy (``busy_frame_std``) or off the level that
+    ``levels`` (gain, offset) predict (``level_ratio``); a smeared reference's (not
+    ``sharp``) is -inf: what it cannot judge must not pass as seen."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 0.3 * len(a):
         return 1.0 if sharp else -np.inf  # too little of the patch on both images to judge
     w = weight[ok] / weight[ok].sum()
     a, b = a[ok], b[ok]
-    a, b = a - (w * a).sum(), b - (w * b).sum()
+    ma, mb = float((w * a).sum()), float((w * b).sum())
+    a, b = a - ma, b - mb
     sa, sb = float(np.sqrt((w * a * a).sum())), float(np.sqrt((w * b * b).sum()))
     if sb < config.flat_ref_std:
         if not sharp:
             return -np.inf
-        return 0.0 if sa > config.busy_frame_std else 1.0
+        return 0.0 if sa > config.busy_frame_std or _off_level(ma, mb, levels, config) else 1.0
     if sa < 1e-3:
         return 0.0
     return float((w * a * b).sum() / (sa * sb))
+
+
+def _off_level(frame_mean: float, ref_mean: float, levels: tuple[float, float, float] | None,
+               config: OcclusionConfig) -> bool:
+    """Whether a frame patch's mean lies off the level ``levels`` (gain, offset, robust
+    deviation) predict from the reference patch's (``level_ratio``)."""
+    if levels is None:
+        return False
+    gain, offset, spread = levels
+    want = max(gain * ref_mean + offset, 1.0)
+    k = config.level_ratio
+    far = abs(frame_mean - want) > config.level_margin + config.level_spreads * spread
+    return bool(far and (frame_mean > want * k or frame_mean < want / k))
+
+
+def level_fit(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
+              camera: CameraModel, p: Array, grid: int = 24) -> tuple[float, float, float] | None:
+    """The frame's grey level as a linear function (gain, offset) of the reference's, fitted
+    on a ``grid`` x ``grid`` lattice over the reference where it is in view (the
+    reference's values from a level of its pyramid twice as coarse as seen, for tolerance
+    of small misregistration), robustly: points more than three robust deviations off
+    are left out and the fit taken again, so something in front does not pull it; with
+    the robust standard deviation of the points about it (grey levels).  None where too
+    little is in view, the reference is flat there, or the gain is not positive."""
+    hh, ww = ref.levels[0].shape
+    gx, gy = np.meshgrid(np.linspace(0, ww - 1, grid), np.linspace(0, hh - 1, grid))
+    ref_xy = np.column_stack([gx.ravel(), gy.ravel()])
+    raw = camera.raw_from_undistorted(apply(np.linalg.inv(ref_from_undistorted), ref_xy), p)
+    fh, fw = frame.shape[:2]
+    seen = np.isfinite(raw).all(axis=1) & (raw >= 0).all(axis=1) & (raw[:, 0] < fw - 1) & (raw[:, 1] < fh - 1)
+    if seen.sum() < 30:
+        return None
+    rows = raw.reshape(grid, grid, 2)
+    step = np.nanmedian(np.linalg.norm(rows[:, 1:] - rows[:, :-1], axis=-1))  # frame px a node
+    scale = (ww - 1) / (grid - 1) / max(float(step), 1e-6)  # reference px a frame px
+    x = ref.sample(ref_xy[seen], 2.0 * scale).astype(np.float64)
+    y = sample_points(frame, raw[seen, 0], raw[seen, 1], border=np.nan).astype(np.float64)
+    fin = np.isfinite(x) & np.isfinite(y)
+    x, y = x[fin], y[fin]
+    if len(x) < 30 or x.std() < 4.0:  # grey levels: too flat for a gain
+        return None
+    keep = np.ones(len(x), bool)
+    for _ in range(3):
+        gain, offset = np.polyfit(x[keep], y[keep], 1)
+        res = np.abs(y - (gain * x + offset))
+        spread = 1.4826 * float(np.median(res[keep]))
+        keep = res <= 3.0 * spread + 1.0
+    return (float(gain), float(offset), spread) if gain > 0 else None
 
 
 def firm_samples(names: list[str], chosen: NDArray[np.intp], inliers: dict[str, NDArray[np.int32]],
