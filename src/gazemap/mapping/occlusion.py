@@ -344,9 +344,10 @@ def level_fit(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undist
     """The frame's grey level as a linear function (gain, offset) of the reference's, fitted
     on a ``grid`` x ``grid`` lattice over the reference where it is in view (the
     reference's values from a level of its pyramid twice as coarse as seen, for tolerance
-    of small misregistration), robustly: points more than three robust deviations off
-    are left out and the fit taken again, so something in front does not pull it; with
-    the robust standard deviation of the points about it (grey levels).  None where too
+    of small misregistration), robustly: the line through two of the points that most
+    points lie within 12 grey levels of (of 64 tried, gains 0.25-4), then fitted to
+    those, so something in front, even of much of the picture, does not pull it; with
+    the robust standard deviation of those points about it (grey levels).  None where too
     little is in view, the reference is flat there, or the gain is not positive."""
     hh, ww = ref.levels[0].shape
     gx, gy = np.meshgrid(np.linspace(0, ww - 1, grid), np.linspace(0, hh - 1, grid))
@@ -365,12 +366,20 @@ def level_fit(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undist
     x, y = x[fin], y[fin]
     if len(x) < 30 or x.std() < 4.0:  # grey levels: too flat for a gain
         return None
-    keep = np.ones(len(x), bool)
-    for _ in range(3):
-        gain, offset = np.polyfit(x[keep], y[keep], 1)
-        res = np.abs(y - (gain * x + offset))
-        spread = 1.4826 * float(np.median(res[keep]))
-        keep = res <= 3.0 * spread + 1.0
+    # the line most points agree with (a coat in front may cover much of the picture)
+    pairs = np.random.default_rng(0).integers(0, len(x), (64, 2))
+    dx = x[pairs[:, 1]] - x[pairs[:, 0]]
+    pairs, dx = pairs[np.abs(dx) > 8.0], dx[np.abs(dx) > 8.0]
+    gains = (y[pairs[:, 1]] - y[pairs[:, 0]]) / dx if len(dx) else np.zeros(0)
+    sane = (gains > 0.25) & (gains < 4.0)
+    if not sane.any():
+        return None
+    gains, offsets = gains[sane], y[pairs[sane, 0]] - gains[sane] * x[pairs[sane, 0]]
+    agree = (np.abs(y[None] - (gains[:, None] * x[None] + offsets[:, None])) <= 12.0).sum(axis=1)
+    best = int(np.argmax(agree))
+    keep = np.abs(y - (gains[best] * x + offsets[best])) <= 12.0
+    gain, offset = np.polyfit(x[keep], y[keep], 1)
+    spread = 1.4826 * float(np.median(np.abs(y[keep] - (gain * x[keep] + offset))))
     return (float(gain), float(offset), spread) if gain > 0 else None
 
 
