@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
-from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, level_fit, patch_scores
+from gazemap.mapping.levels import level_fit
+from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, patch_scores
 
 
 def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
