@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "flattened", "wide_blur",
-           "ref_coords"]
+__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "small_from", "flattened",
+           "wide_blur", "ref_coords"]
 
 Array = NDArray[np.floating]
 
@@ -62,8 +62,13 @@ def reduced(images: tuple[NDArray[Any], ...], inside: NDArray[np.uint8],
     sx, sy = size[0] / ww, size[1] / hh
     small = tuple(cv2.resize(img, size, interpolation=cv2.INTER_AREA) for img in images)
     mask = (cv2.resize(inside, size, interpolation=cv2.INTER_AREA) >= 255).astype(np.uint8) * 255
-    small_from_crop = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
-    return small, (mask, small_from_crop)
+    return small, (mask, small_from(sx, sy))
+
+
+def small_from(sx: float, sy: float) -> Array:
+    """The homography from an image's pixels to those of its reduction by ``sx``, ``sy``
+    (area averaging: pixel centres at integers in both)."""
+    return np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
 
 
 def flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from ..geometry import apply
 from .homography import Estimate, plausible
-from .pixels import work_scale
+from .pixels import small_from, work_scale
 from .prepared import PreparedReference
 from .state import Array, Context
 
@@ -187,11 +187,7 @@ def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray
     where it holds the reference, and the reference coordinates of every crop pixel
     (None where too little of it is in view)."""
     box = _crop_around(ctx, ref, h)
-    if box is None:
-        return None
-    x0, y0, x1, y1 = box
-    mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
-    return _warped(ctx, ref, (x0, y0), gray[y0:y1, x0:x1], mx, my, ctx.cfg.view_erode_px, 1.0)
+    return None if box is None else _full_view(ctx, ref, h, gray, box)
 
 
 def warp_reduced(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8],
@@ -207,17 +203,23 @@ def warp_reduced(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[n
     x0, y0, x1, y1 = box
     scale = work_scale((y1 - y0, x1 - x0), max_px)
     if scale >= 1.0:
-        mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
-        view = _warped(ctx, ref, (x0, y0), gray[y0:y1, x0:x1], mx, my, ctx.cfg.view_erode_px, 1.0)
-        return None if view is None else (view, None)
+        full = _full_view(ctx, ref, h, gray, box)
+        return None if full is None else (full, None)
     size = (max(1, int((x1 - x0) * scale)), max(1, int((y1 - y0) * scale)))
     sx, sy = size[0] / (x1 - x0), size[1] / (y1 - y0)
     mx, my = ref_maps(ctx, h, x0, y0, x1, y1, size)
     crop = cv2.resize(gray[y0:y1, x0:x1], size, interpolation=cv2.INTER_AREA)
     side = max(3, round(ctx.cfg.view_erode_px * scale))
     view = _warped(ctx, ref, (x0, y0), crop, mx, my, side, sx * sy)
-    small_from_crop = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
-    return None if view is None else (view, small_from_crop)
+    return None if view is None else (view, small_from(sx, sy))
+
+
+def _full_view(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8],
+               box: tuple[int, int, int, int]) -> Warped | None:
+    """The reference warped into the crop ``box`` of ``gray`` at full size."""
+    x0, y0, x1, y1 = box
+    mx, my = ref_maps(ctx, h, x0, y0, x1, y1)
+    return _warped(ctx, ref, (x0, y0), gray[y0:y1, x0:x1], mx, my, ctx.cfg.view_erode_px, 1.0)
 
 
 def _crop_around(ctx: Context, ref: PreparedReference, h: Array) -> tuple[int, int, int, int] | None:
