@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -183,6 +185,27 @@ def test_rendering_is_deterministic(tmp_path):
     c = synthesize(tmp_path / "c", SynthOptions(scene="calm", seconds=0.5, width=160, height=90,
                                                 seed=4))
     assert (a / "gaze.csv").read_text() != (c / "gaze.csv").read_text()
+
+
+_SCRIPT = """
+from gazemap.synth import SynthOptions, synthesize
+{guard}synthesize({out!r}, SynthOptions(scene="calm", seconds=0.5, width=1920, height=1080))
+"""
+
+
+def test_a_script_without_a_main_guard_renders_in_process_to_the_same_clip(tmp_path):
+    """A clip this large is rendered by spawned workers, which re-import the calling
+    script; one without a main guard must not hang but render the same frames here."""
+    outs = {}
+    for name, guard in (("bare", ""), ("guarded", 'if __name__ == "__main__":\n    ')):
+        script = tmp_path / f"{name}.py"
+        outs[name] = tmp_path / name
+        script.write_text(_SCRIPT.format(guard=guard, out=str(outs[name])))
+        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                              timeout=240)
+        assert done.returncode == 0, done.stderr
+    for name in ("scene.mp4", "gaze.csv", "truth/gaze.csv", "truth/frames.csv"):
+        assert (outs["bare"] / name).read_bytes() == (outs["guarded"] / name).read_bytes(), name
 
 
 def test_bad_options_and_progress(tmp_path):

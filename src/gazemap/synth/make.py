@@ -5,7 +5,11 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import re
+import sys
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -147,27 +151,14 @@ def _render_video(path: Path, opt: SynthOptions, seconds: float, frame_rel: Arra
     that rebuild the same scene from the options (results do not depend on it)."""
     camera = synth_camera(opt)
     pixels = camera.width * camera.height * len(frame_rel)
-    workers = min(2, os.cpu_count() or 1) if pixels > 3e7 else 1
-    jobs = list(enumerate(frame_rel))
-    pool = None
-    if workers > 1:
-        ctx = multiprocessing.get_context("spawn")
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})
-        try:
-            pool = ctx.Pool(workers, _init_worker, (opt, seconds))
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-    else:
+    pool = _worker_pool(opt, seconds) if pixels > 3e7 and (os.cpu_count() or 1) > 1 else None
+    if pool is None:
         _setup(opt, seconds)
     rows: list[dict[str, Any]] = []
     areas: list[int] = []
+    jobs = list(enumerate(frame_rel))
     try:
-        results = pool.imap(_frame, jobs, chunksize=2) if pool else map(_frame, jobs)
+        results = pool.map(_frame, jobs, chunksize=2) if pool else map(_frame, jobs)
         with VideoWriter(path, camera.width, camera.height, opt.fps, crf=opt.crf) as writer:
             for i, (img, vis, area) in enumerate(results):
                 writer.write(img, float(frame_rel[i]))
@@ -177,10 +168,49 @@ def _render_video(path: Path, opt: SynthOptions, seconds: float, frame_rel: Arra
                     progress(i + 1, len(frame_rel))
     finally:
         if pool is not None:
-            pool.terminate()
-            pool.join()
+            pool.shutdown(cancel_futures=True)
         _STATE.clear()
     return pd.DataFrame(rows), areas
+
+
+_GUARD = re.compile(r"""__name__\s*==\s*['"]__main__['"]""")
+
+
+def _spawn_safe() -> bool:
+    """Whether spawned workers can start: each re-imports the main script, so a script
+    that calls synthesize outside an ``if __name__ == "__main__":`` block would start
+    workers of its own while it bootstraps, and they would die (a pool of them hangs)."""
+    main = sys.modules.get("__main__")
+    source = getattr(main, "__file__", None)
+    if main is None or source is None or getattr(main, "__spec__", None) is not None:
+        return True  # interactive, ``python -c`` or ``python -m``: nothing re-run
+    try:
+        return bool(_GUARD.search(Path(source).read_text(errors="replace")))
+    except OSError:
+        return False
+
+
+def _worker_pool(opt: SynthOptions, seconds: float) -> ProcessPoolExecutor | None:
+    """Two spawned workers with the scene built, or None where they cannot start (the
+    caller then renders in this process, to the same frames)."""
+    if not _spawn_safe():
+        return None
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    pool = ProcessPoolExecutor(2, multiprocessing.get_context("spawn"), _init_worker, (opt, seconds))
+    try:
+        for started in [pool.submit(int) for _ in range(2)]:  # one worker each
+            started.result()  # a worker that dies on start breaks the pool here
+    except BrokenProcessPool:
+        pool.shutdown(cancel_futures=True)
+        return None
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return pool
 
 
 def _frame(job: tuple[int, float]) -> tuple[np.ndarray, list[dict[str, Any]], list[int]]:
