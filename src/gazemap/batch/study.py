@@ -18,7 +18,7 @@ Every key, with its default:
 ``fixations``      ``ivt`` or ``idt``
 ``exports``        table formats written per recording: ``csv``, ``parquet``, ``eyetrace``
 ``report``         an HTML report per recording and one for the study (true)
-``task_frames``    frames of video registered by one task (300: one work chunk)
+``task_frames``    frames of video registered by one task (300: two work chunks)
 ``[tracker]``      settings of :class:`~gazemap.tracking.config.TrackerConfig` by name
 =================  =========================================================================
 

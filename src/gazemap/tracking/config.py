@@ -280,8 +280,11 @@ class TrackerConfig:
     similarity (RANSAC): the expected place's size and turn corrected too (count); fewer
     give a shift."""
     # --- work split -----------------------------------------------------------------
-    chunk_frames: int = 300
-    """Frames per independent work unit; each starts with a fresh search (frames)."""
+    chunk_frames: int = 150
+    """Frames per independent work unit; each starts with a fresh search (frames).  The
+    units are what the job's threads share out: 150 (5 s at 30 frames/s) lets two cores
+    share a 10-s clip; the fresh searches and the look ahead cost less than the second
+    core gives, on long recordings too."""
     chunk_lookahead: int = 15
     """Frames past a chunk's end searched for references lost at its end, to follow them
     back into the chunk when found (frames)."""
