@@ -8,7 +8,7 @@ import pytest
 
 from gazemap.camera import CameraModel
 from gazemap.mapping.levels import level_fit
-from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, patch_scores
+from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, firm_samples, patch_scores
 
 
 def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -200,3 +200,15 @@ def test_a_flat_patch_under_another_shade_is_hidden(coat, level_ratio, hidden):
                      camera.undistorted_camera_matrix(), np.array([[600.0, 350.0], [450.0, 250.0]]), config)
     assert (s[0] < config.threshold) == hidden
     assert s[1] == pytest.approx(1.0, abs=0.01)  # on the texture, beside the coat
+
+
+def test_firm_samples_are_those_at_a_share_of_the_median_located_frames_inliers():
+    # frames' inliers: the median of the located ones (not the lost frame 4) is 90
+    inliers = {"a": np.array([100, 90, 80, 70, 0, 95], np.int32)}
+    status = {"a": np.array([1, 2, 2, 2, 0, 2], np.int8)}
+    chosen = np.array([0, 0, 0, 0, -1])
+    k_near = np.array([0, 2, 3, 5, 1])
+    np.testing.assert_array_equal(firm_samples(["a"], chosen, inliers, status, k_near, 0, 0.8),
+                                  [True, True, False, True, False])  # 72 and more
+    np.testing.assert_array_equal(firm_samples(["a"], chosen, inliers, status, k_near, 0, 1.0),
+                                  [True, False, False, True, False])

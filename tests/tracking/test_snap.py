@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gazemap.geometry import apply
-from gazemap.tracking import snap
+from gazemap.tracking import align, snap
 from gazemap.tracking.anchor import step_frame
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.points import seed_points
@@ -63,13 +63,13 @@ def test_dense_alignment_of_a_picture_filling_the_view_works_on_a_bounded_image(
     pixels, then at most ``dense_fine_iterations`` on the 131k), and lands within 0.1 %
     of its width; ECC never sees more."""
     seen: list[tuple[int, int]] = []
-    ecc = cv2.findTransformECC
+    ecc = align.ecc_homography
 
-    def counted(template, image, warp, motion, criteria, *args):
-        seen.append((template.size, criteria[1]))
-        return ecc(template, image, warp, motion, criteria, *args)
+    def counted(template, image, mask, warp, iterations, *args):
+        seen.append((template.size, iterations))
+        return ecc(template, image, mask, warp, iterations, *args)
 
-    monkeypatch.setattr(cv2, "findTransformECC", counted)
+    monkeypatch.setattr(align, "ecc_homography", counted)
     ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(texture, 1, scale=1.2)
     full = warp_reference(ctx, prepared, state.ref_from_undistorted, gray)
     assert full.crop.size > 2.5 * ctx.cfg.dense_max_px

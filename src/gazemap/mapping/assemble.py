@@ -100,7 +100,8 @@ def assemble(rec: Recording, references: list[Reference], aois: list[AOI], confi
         ref_xy[m] = pos[r.name][m]
         s = occl[r.name][m]
         occluded[m] = np.isfinite(s) & (s < config.occlusion.threshold)
-    firm = firm_samples([r.name for r in references], chosen, inliers, status, k_near, LOST)
+    firm = firm_samples([r.name for r in references], chosen, inliers, status, k_near, LOST,
+                        config.changing_firm)
     hints = changing_content(aois, ref_name, ref_xy, occluded & (chosen >= 0), firm,
                              config.changing_share, config.changing_occluded) \
         if config.occlusion_check == "auto" else []

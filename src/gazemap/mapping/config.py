@@ -36,8 +36,14 @@ class MapConfig:
     Applied as the outputs are assembled, so it is not part of the cache key."""
     changing_share: float = 0.5
     """An AOI is suggested to show changing content where at least this share of its
-    occluded samples came while its reference was registered firmly, at least as many
-    inliers as its median located frame; a person in front takes points from view (share)."""
+    occluded samples came while its reference was registered firmly (``changing_firm``);
+    a person in front takes points from view (share)."""
+    changing_firm: float = 0.8
+    """Registered firmly: with at least this share of the inliers of the reference's
+    median located frame.  The tracked points' count falls between anchor frames by a
+    fifth and more on a screen no one stands in front of, so the median itself split its
+    frames in half by where they fell between them; where a person stood in front, 0 to
+    10 % of the occluded samples came at this share or more (share)."""
     changing_occluded: float = 0.25
     """... and at least this share of its samples (and 10) were called occluded (share)."""
     workers: int = 0
@@ -62,7 +68,7 @@ class MapConfig:
         return asdict(self)
 
 
-NOT_KEYED = ("workers", "occlusion_check", "changing_share", "changing_occluded")
+NOT_KEYED = ("workers", "occlusion_check", "changing_share", "changing_occluded", "changing_firm")
 """MapConfig fields the per-frame results do not depend on (not in the cache key)."""
 
 

@@ -331,16 +331,16 @@ def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
 
 def firm_samples(names: list[str], chosen: NDArray[np.intp], inliers: dict[str, NDArray[np.int32]],
                  status: dict[str, NDArray[np.int8]], k_near: NDArray[np.intp],
-                 lost: int) -> NDArray[np.bool_]:
+                 lost: int, share: float) -> NDArray[np.bool_]:
     """Which samples' references (``chosen``: the index in ``names``, -1 none) were located
-    at their frame (``k_near``) with at least as many inliers as in their median located
-    frame (``status`` not ``lost``)."""
+    at their frame (``k_near``) with at least ``share`` of the inliers of their median
+    located frame (``status`` not ``lost``)."""
     firm = np.zeros(len(chosen), bool)
     for j, name in enumerate(names):
         m = chosen == j
         located = inliers[name][status[name] != lost]
         if m.any() and located.size:
-            firm[m] = inliers[name][k_near[m]] >= np.median(located)
+            firm[m] = inliers[name][k_near[m]] >= share * np.median(located)
     return firm
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry import apply
+from .ecc import ecc_homography
 from .motion import smear_along
 from .pixels import correlation, match_levels, reduced, ref_coords, work_scale
 from .points import adopt, seed_confirmed
@@ -171,13 +172,7 @@ def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8
          mask: NDArray[np.uint8], warp: Array, iterations: int) -> tuple[float, Array] | None:
     """One ECC alignment (homography) from ``warp``: its coefficient and the warp, None
     where it fails."""
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
-    try:
-        cc, found = cv2.findTransformECC(warped, crop, warp.astype(np.float32), cv2.MOTION_HOMOGRAPHY,
-                                         crit, mask, 5)
-    except cv2.error:
-        return None
-    return float(cc), found.astype(np.float64)
+    return ecc_homography(warped, crop, mask, warp, iterations)
 
 
 def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
