@@ -8,7 +8,13 @@ import pytest
 
 from gazemap.camera import CameraModel
 from gazemap.mapping.levels import level_fit
-from gazemap.mapping.occlusion import OcclusionConfig, ReferencePyramid, edge_sides, firm_samples, patch_scores
+from gazemap.mapping.occlusion import (
+    OcclusionConfig,
+    ReferencePyramid,
+    edge_sides,
+    firm_samples,
+    patch_scores,
+)
 
 
 def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
