@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 __all__ = ["ecc_homography"]
 
-Array = NDArray[np.float64]
+Array = NDArray[np.floating]
 Image = NDArray[np.uint8] | NDArray[np.float32]
 
 
