@@ -19,8 +19,9 @@ smeared alike (averaged along the view's motion between frames) and scored again
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import cv2
@@ -136,7 +137,7 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     if len(gaze_raw) == 0:
         return np.zeros(0)
     args = (frame.astype(np.float32), ref, ref_from_undistorted, camera, p)
-    levels = level_fit(*args) if config.level_ratio > 0 else None
+    levels = cache(lambda: level_fit(*args)) if config.level_ratio > 0 else None
     score = _scores(args, gaze_raw, config, None, levels)
     if motion is None or not (low := np.nonzero(score < config.threshold)[0]).size:
         return score
@@ -152,13 +153,17 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
 _SMEAR_SAMPLES = 15
 """At most this many reference samples along a smear (count)."""
 
+Levels = Callable[[], "tuple[float, float, float] | None"]
+"""The frame's grey levels as a function of the reference's (:func:`level_fit`), fitted
+when first asked for: only a flat reference patch needs them."""
+
 _Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, CameraModel, Array]
 """The frame (float32), the reference's pyramid, ``ref_from_undistorted``, the camera and
 the undistorted view's camera matrix, as the scoring functions take them."""
 
 
 def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None,
-            levels: tuple[float, float, float] | None = None) -> Array:
+            levels: Levels | None = None) -> Array:
     """:func:`patch_scores` without the second look through motion blur; with ``smear``
     (raw px, a vector) the reference smeared along it and no split along an outline;
     ``levels``: the frame's grey levels as a function of the reference's (:func:`level_fit`)."""
@@ -187,7 +192,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
                camera: CameraModel, p: Array, gaze_raw: Array, r: float, config: OcclusionConfig,
                frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
-               smear: Array | None = None, levels: tuple[float, float, float] | None = None) -> Array:
+               smear: Array | None = None, levels: Levels | None = None) -> Array:
     """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
     the best over the frame's patch taken each of ``frame_shifts`` raw pixels off the
     reference's, the reference smeared along ``smear`` (raw px; None = sharp).  A smeared
@@ -303,7 +308,7 @@ def _spread(m: Array) -> Array:
 
 def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
                 config: OcclusionConfig, sharp: bool = True,
-                levels: tuple[float, float, float] | None = None) -> float:
+                levels: Levels | None = None) -> float:
     """Correlation of two patches (frame ``a``, reference ``b``), weighted towards the
     gaze point at their centre.  Where too little of the patch is on both images, or the
     reference patch is flat (``flat_ref_std``), the sharp reference's score is 1, or for
@@ -321,9 +326,12 @@ def _similarity(a: NDArray[np.float32], b: NDArray[np.float32], weight: Array,
     if sb < config.flat_ref_std:
         if not sharp:
             return -np.inf
-        off = levels is not None and off_level(ma, mb, levels, config.level_ratio,
-                                              config.level_margin, config.level_spreads)
-        return 0.0 if sa > config.busy_frame_std or off else 1.0
+        if sa > config.busy_frame_std:
+            return 0.0
+        fit = levels() if levels is not None else None
+        off = fit is not None and off_level(ma, mb, fit, config.level_ratio, config.level_margin,
+                                            config.level_spreads)
+        return 0.0 if off else 1.0
     if sa < 1e-3:
         return 0.0
     return float((w * a * b).sum() / (sa * sb))

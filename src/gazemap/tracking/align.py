@@ -16,22 +16,21 @@ from .pixels import correlation, match_levels, reduced, ref_coords, work_scale
 from .points import adopt, seed_confirmed
 from .prepared import PreparedReference
 from .state import Array, ChunkState, Context, RefState
-from .view import outline_raw, warp_reference
+from .view import outline_raw, warp_reduced, warp_reference
 
-__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_ecc", "ecc_pairs",
-           "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned", "distinctness"]
+__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_ecc", "refine_reduced",
+           "ecc_pairs", "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned", "distinctness"]
 
 
 def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8], levels: int = 2,
-           blur: Array | None = None, dense: bool = True, polish: bool = False,
-           dense_only: bool = False) -> bool:
+           blur: Array | None = None, dense: bool = True, polish: bool = False) -> bool:
     """Align the reference, warped into the frame by ``s.ref_from_undistorted``, to the frame with
     Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
     ``blur`` (px, a vector) smears the warped reference along a line first, as motion
     smears the frame.  On success ``s.ref_from_undistorted`` is re-estimated from the correspondences
     and they become the tracked points.  ``dense`` allows the dense fallback where the
     corners do not pin the reference down; ``polish`` follows a corner alignment with a
-    dense one (:func:`polish_dense`); ``dense_only`` aligns densely at once."""
+    dense one (:func:`polish_dense`)."""
     assert s.ref_from_undistorted is not None
     view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     if view is None:
@@ -43,7 +42,7 @@ def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
             and np.count_nonzero(inside) < ctx.cfg.min_view_pixels):
         return False
     warped = match_levels(warped, crop, sel)
-    if blur is not None or dense_only:
+    if blur is not None:
         return refine_ecc(ctx, ref, s, warped, crop, inside, mx, my, x0, y0)
     if align_corners(ctx, ref, s, warped, crop, inside, mx, my, x0, y0, levels):
         if polish:
@@ -139,6 +138,23 @@ def refine_ecc(ctx: Context, ref: PreparedReference, s: RefState, warped: NDArra
     return pairs is not None and adopt(ctx, ref, s, *pairs)
 
 
+def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> bool:
+    """Align the reference densely (ECC) from where ``s.ref_from_undistorted`` puts it, on
+    its view warped straight at most ``dense_max_px`` large
+    (:func:`~gazemap.tracking.view.warp_reduced`), and adopt the alignment's
+    correspondences; False where it fails, the state then as it was."""
+    assert s.ref_from_undistorted is not None
+    small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    if small is None:
+        return False
+    ((x0, y0), crop, warped, inside, mx, my), small_from_crop = small
+    pairs = ecc_pairs(ctx, match_levels(warped, crop, inside > 0), crop, inside, mx, my, 0, 0)
+    if pairs is None:
+        return False
+    frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
+    return adopt(ctx, ref, s, frame_xy + [x0, y0], pairs[1])
+
+
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
               crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
               mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int,
@@ -168,13 +184,6 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
 
-def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
-         mask: NDArray[np.uint8], warp: Array, iterations: int) -> tuple[float, Array] | None:
-    """One ECC alignment (homography) from ``warp``: its coefficient and the warp, None
-    where it fails."""
-    return ecc_homography(warped, crop, mask, warp, iterations)
-
-
 def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
                    crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8],
                    iterations: int) -> tuple[float, Array] | None:
@@ -186,15 +195,15 @@ def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32]
     needs few."""
     scale = work_scale(mask.shape, ctx.cfg.dense_coarse_px)
     if scale > 0.5 ** 0.5:
-        return _ecc(warped, crop, mask, np.eye(3), iterations)
+        return ecc_homography(warped, crop, mask, np.eye(3), iterations)
     (w_small, c_small), small = reduced((warped, crop), mask, scale)
     assert small is not None
     s_mask, small_from_crop = small
-    coarse = _ecc(w_small, c_small, s_mask, np.eye(3), iterations)
+    coarse = ecc_homography(w_small, c_small, s_mask, np.eye(3), iterations)
     if coarse is None:
         return None
     start = np.linalg.inv(small_from_crop) @ coarse[1] @ small_from_crop
-    return _ecc(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations)
+    return ecc_homography(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations)
 
 
 def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
@@ -205,7 +214,7 @@ def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArra
     giving them reference coordinates from the dense alignment instead was less
     precise.)"""
     kept = (s.ref_from_undistorted, s.raw, s.ref, s.velocity, s.origin)
-    if refine(ctx, ref, s, gray, dense_only=True):
+    if refine_reduced(ctx, ref, s, gray):
         seed_confirmed(ctx, ref, s, gray)
     else:
         s.ref_from_undistorted, s.raw, s.ref, s.velocity, s.origin = kept
