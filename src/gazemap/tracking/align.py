@@ -158,16 +158,17 @@ def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDAr
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
               crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
               mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int,
-              iterations: int | None = None,
-              small: tuple[NDArray[np.uint8], Array] | None = None) -> tuple[Array, Array] | None:
+              iterations: int | None = None, small: tuple[NDArray[np.uint8], Array] | None = None,
+              inverse: bool = False) -> tuple[Array, Array] | None:
     """ECC's alignment of the warped reference to the frame crop as correspondences
     (raw frame pixels, reference pixels) on a grid of it (``dense_grid`` a side); None where it fails
     or correlates below ``blur_min_correlation``.  With ``small`` (the mask of the
     crop reduced by :func:`reduced` and ``small_from_crop``), ``warped`` and ``crop``
-    are the reduced images and the alignment is carried back to the crop's pixels."""
+    are the reduced images and the alignment is carried back to the crop's pixels.
+    ``inverse``: by ECC's inverse compositional form (:func:`_ecc`)."""
     mask, small_from_crop = small if small is not None else (inside, np.eye(3))
     most = ctx.cfg.dense_iterations if iterations is None else iterations
-    found = coarse_to_fine(ctx, warped, crop, mask, most)
+    found = coarse_to_fine(ctx, warped, crop, mask, most, inverse)
     if found is None or found[0] < ctx.cfg.blur_min_correlation:
         return None
     warp = np.linalg.inv(small_from_crop) @ found[1] @ small_from_crop
@@ -184,26 +185,45 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
 
+def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
+         mask: NDArray[np.uint8], warp: Array, iterations: int, inverse: bool) -> tuple[float, Array] | None:
+    """One ECC alignment (homography) from ``warp``: its coefficient and the warp, None
+    where it fails.  ``inverse``: by the inverse compositional form
+    (:func:`~gazemap.tracking.ecc.ecc_homography`: a third of the cost, for the tracked
+    frames, which start within a pixel or two of the answer), else by OpenCV's forward
+    additive one (registrations and smeared frames, which start farther off: on the
+    held-aside fast clip the inverse form lost 1.7 % of its located samples there)."""
+    if inverse:
+        return ecc_homography(warped, crop, mask, warp, iterations)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
+    try:
+        cc, found = cv2.findTransformECC(warped, crop, warp.astype(np.float32), cv2.MOTION_HOMOGRAPHY,
+                                         crit, mask, 5)
+    except cv2.error:
+        return None
+    return float(cc), found.astype(np.float64)
+
+
 def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
                    crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8],
-                   iterations: int) -> tuple[float, Array] | None:
+                   iterations: int, inverse: bool = False) -> tuple[float, Array] | None:
     """ECC's homography from ``warped`` to ``crop`` (same size, ``mask`` on ``warped``)
     and its coefficient; None where it fails.  Images of more than twice
     ``dense_coarse_px`` pixels are aligned first on their reduction to that many, then
     by at most ``dense_fine_iterations`` at full size from there: each iteration costs
     in proportion to the pixels, and one that starts within a pixel of the answer
-    needs few."""
+    needs few.  ``inverse``: by ECC's inverse compositional form (:func:`_ecc`)."""
     scale = work_scale(mask.shape, ctx.cfg.dense_coarse_px)
     if scale > 0.5 ** 0.5:
-        return ecc_homography(warped, crop, mask, np.eye(3), iterations)
+        return _ecc(warped, crop, mask, np.eye(3), iterations, inverse)
     (w_small, c_small), small = reduced((warped, crop), mask, scale)
     assert small is not None
     s_mask, small_from_crop = small
-    coarse = ecc_homography(w_small, c_small, s_mask, np.eye(3), iterations)
+    coarse = _ecc(w_small, c_small, s_mask, np.eye(3), iterations, inverse)
     if coarse is None:
         return None
     start = np.linalg.inv(small_from_crop) @ coarse[1] @ small_from_crop
-    return ecc_homography(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations)
+    return _ecc(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations, inverse)
 
 
 def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:

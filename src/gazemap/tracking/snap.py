@@ -83,7 +83,7 @@ def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped,
     scale = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
     sigma = ctx.cfg.snap_dense_flatten_px * scale
     pairs = ecc_pairs(ctx, flattened(filled, sigma), flattened(crop, sigma), inside, mx, my,
-                      0, 0, ctx.cfg.snap_dense_iterations)
+                      0, 0, ctx.cfg.snap_dense_iterations, inverse=True)
     if pairs is None:
         return False
     frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
