@@ -5,8 +5,8 @@ compositional form (Baker & Matthews 2004).
 OpenCV's ``findTransformECC`` is the forward additive form: every iteration warps the
 image's gradients and recomputes the Jacobian and Hessian from them.  The inverse
 compositional form takes them once per alignment, and an iteration is one warp and a
-few products over the pixels; the alignments of a tracked frame cost a third of
-OpenCV's (docs/decisions.md).
+few products over the pixels: a third of the cost, for alignments that start within a
+pixel or two of the answer (a tracked frame's; docs/decisions.md).
 """
 
 from __future__ import annotations
