@@ -16,10 +16,11 @@ from .pixels import correlation, match_levels, reduced, ref_coords, work_scale
 from .points import adopt, seed_confirmed
 from .prepared import PreparedReference
 from .state import Array, ChunkState, Context, RefState
-from .view import outline_raw, warp_reduced, warp_reference
+from .view import Warped, outline_raw, warp_reduced, warp_reference
 
 __all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_ecc", "refine_reduced",
-           "ecc_pairs", "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned", "distinctness"]
+           "view_pairs", "ecc_pairs", "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned",
+           "distinctness"]
 
 
 def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8], levels: int = 2,
@@ -147,12 +148,24 @@ def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDAr
     small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
     if small is None:
         return False
-    ((x0, y0), crop, warped, inside, mx, my), small_from_crop = small
-    pairs = ecc_pairs(ctx, match_levels(warped, crop, inside > 0), crop, inside, mx, my, 0, 0)
+    view, small_from_crop = small
+    pairs = view_pairs(ctx, view, small_from_crop, match_levels(view.image, view.crop, view.inside > 0),
+                       view.crop)
+    return pairs is not None and adopt(ctx, ref, s, *pairs)
+
+
+def view_pairs(ctx: Context, view: Warped, small_from_crop: Array | None,
+               warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
+               iterations: int | None = None, inverse: bool = False) -> tuple[Array, Array] | None:
+    """:func:`ecc_pairs` on a view made by :func:`~gazemap.tracking.view.warp_reduced`
+    (``warped`` and ``crop``: its images as the caller prefiltered them; ``small_from_crop``:
+    its reduction, None for none), the correspondences (raw frame pixels, reference
+    pixels) carried back to the frame's pixels."""
+    pairs = ecc_pairs(ctx, warped, crop, view.inside, view.mx, view.my, 0, 0, iterations, inverse=inverse)
     if pairs is None:
-        return False
+        return None
     frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
-    return adopt(ctx, ref, s, frame_xy + [x0, y0], pairs[1])
+    return frame_xy + view.origin, pairs[1]
 
 
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],

@@ -8,8 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import apply
-from .align import ecc_pairs
+from .align import view_pairs
 from .pixels import flattened, match_levels, ref_coords
 from .points import fit_points, flow_from_reference
 from .prepared import PreparedReference
@@ -76,18 +75,17 @@ def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped,
     before); False where it fails, ``s.ref_from_undistorted`` then as it was.  ``view``:
     the reference warped into the frame by ``s.ref_from_undistorted``
     (:func:`warp_reduced`), reduced by ``small_from_crop`` where that is given."""
-    (x0, y0), crop, warped, inside, mx, my = view
+    crop, inside = view.crop, view.inside
     # the frame fills the warped image around the picture, so that the blur divided
     # out near its outline is the frame's there too
-    filled = np.where(inside > 0, match_levels(warped, crop, inside > 0), crop)
+    filled = np.where(inside > 0, match_levels(view.image, crop, inside > 0), crop)
     scale = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
     sigma = ctx.cfg.snap_dense_flatten_px * scale
-    pairs = ecc_pairs(ctx, flattened(filled, sigma), flattened(crop, sigma), inside, mx, my,
-                      0, 0, ctx.cfg.snap_dense_iterations, inverse=True)
+    pairs = view_pairs(ctx, view, small_from_crop, flattened(filled, sigma), flattened(crop, sigma),
+                       ctx.cfg.snap_dense_iterations, inverse=True)
     if pairs is None:
         return False
-    frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
-    est, _ = fit_points(ctx, ref, frame_xy + [x0, y0], pairs[1], ctx.cfg.min_inliers)
+    est, _ = fit_points(ctx, ref, *pairs, ctx.cfg.min_inliers)
     if est:
         s.ref_from_undistorted = est.h
     return bool(est)
