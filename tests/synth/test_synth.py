@@ -208,6 +208,25 @@ def test_a_script_without_a_main_guard_renders_in_process_to_the_same_clip(tmp_p
         assert (outs["bare"] / name).read_bytes() == (outs["guarded"] / name).read_bytes(), name
 
 
+@pytest.mark.parametrize(("source", "spec", "safe"), [
+    ('from x import y\nif __name__ == "__main__":\n    y()\n', None, True),
+    ("from x import y\ny()\n", None, False),
+    ("from x import y\ny()\n", "a module run with -m", True),
+])
+def test_workers_are_spawned_only_where_the_main_script_would_not_run_again(tmp_path, monkeypatch,
+                                                                             source, spec, safe):
+    import types
+
+    from gazemap.synth import make
+
+    script = tmp_path / "script.py"
+    script.write_text(source)
+    main = types.ModuleType("__main__")
+    main.__file__, main.__spec__ = str(script), spec
+    monkeypatch.setitem(sys.modules, "__main__", main)
+    assert make._spawn_safe() is safe
+
+
 def test_bad_options_and_progress(tmp_path):
     with pytest.raises(ConfigError):
         synthesize(tmp_path / "x", SynthOptions(scene="nope"))

@@ -204,8 +204,8 @@ def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8
     where it fails.  ``inverse``: by the inverse compositional form
     (:func:`~gazemap.tracking.ecc.ecc_homography`: a third of the cost, for the tracked
     frames, which start within a pixel or two of the answer), else by OpenCV's forward
-    additive one (registrations and smeared frames, which start farther off: on the
-    held-aside fast clip the inverse form lost 1.7 % of its located samples there)."""
+    additive one (registrations and smeared frames, which start farther off, where the
+    template's gradients alone steer worse than the image's: docs/decisions.md)."""
     if inverse:
         return ecc_homography(warped, crop, mask, warp, iterations)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
