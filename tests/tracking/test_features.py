@@ -1,4 +1,5 @@
-"""Keypoint matching: the whole-frame ORB match is exact brute-force Hamming matching."""
+"""Keypoint matching: the whole-frame ORB match is exact brute-force Hamming matching, its
+screen by hashing finds most of its matches."""
 
 import cv2
 import numpy as np
@@ -46,3 +47,22 @@ def test_the_orb_match_gives_what_opencvs_brute_force_matcher_gives():
     assert len(q) > 100
     np.testing.assert_array_equal(q, pairs[first, 0])
     np.testing.assert_array_equal(t, pairs[first, 1])
+
+
+def test_the_hashed_screen_finds_most_exact_matches_and_little_in_what_does_not_match():
+    """The screen compares each query with the reference descriptors sharing a hash bucket:
+    most matches of the exact match among its own, and from a picture that is not the
+    reference too few to register."""
+    ref = _textured(1)
+    view = cv2.warpAffine(ref, cv2.getRotationMatrix2D((320, 240), 12, 0.8), (640, 480))
+    ref_pts, ref_desc = detect_orb(ref, 1500)
+    _, desc = detect_orb(view, 2000)
+    index = OrbIndex(ref_pts, ref_desc)
+    exact = set(zip(*index.match(bit_signs(desc), 0.8), strict=True))
+    q, t = index.screen(desc, 0.8)
+    assert len(exact) > 100 and len(exact & set(zip(q, t, strict=True))) >= 0.7 * len(exact)
+    assert len(np.unique(t)) == len(t)  # each reference descriptor taken once
+    pts, other = detect_orb(_textured(4), 2000)
+    q, t = index.screen(other, 0.8)
+    h, inliers = cv2.findHomography(pts[q], ref_pts[t], cv2.USAC_MAGSAC, 3.0)
+    assert h is None or inliers.sum() < 14

@@ -15,7 +15,7 @@ from gazemap.tracking.anchor import AnchorTracker
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.homography import Estimate
 from gazemap.tracking.prepared import prepare_reference
-from gazemap.tracking.search import FrameFeatures, accept, find_whole, register, search_reference
+from gazemap.tracking.search import FrameFeatures, accept, find_whole, register, search_orb, search_reference
 from gazemap.tracking.state import RefState
 
 from .scenes import (
@@ -132,7 +132,7 @@ def test_a_reference_lost_under_someone_in_front_is_looked_for_where_it_was(monk
     chunk = followed_chunk(ctx, gray)
     chunk.gate.total = moved * 1280
     features = FrameFeatures(ctx, gray, None)
-    monkeypatch.setattr(features, "orb", lambda: (np.zeros((0, 2)), np.zeros((0, 256), np.float32)))
+    monkeypatch.setattr(features, "orb", lambda: (np.zeros((0, 2)), np.zeros((0, 32), np.uint8)))
     was = np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ np.array([[1, 0, 6.0], [0, 1, -4.0], [0, 0, 1]])
     state = RefState(where_lost=was, motion_at_loss=0.0)
     est = search_reference(ctx, chunk, prepared, state, gray, features)
@@ -159,3 +159,26 @@ def test_whole_frame_search_works_at_a_1280_px_view_whatever_the_video(monkeypat
     pts, _ = FrameFeatures(context(CameraModel.ideal(2560, 1440)), frame, None).orb()
     assert shapes == [(720, 1280)] and len(pts) > 50
     assert (pts >= [996, 396]).all() and (pts <= [1515, 915]).all()
+
+
+@pytest.mark.parametrize("in_view", [True, False])
+def test_the_whole_frame_search_matches_exactly_only_where_the_screen_finds_the_reference(
+        monkeypatch, in_view):
+    """The hashed screen decides whether the exact match is made; where it is, the
+    registration is the exact match's own, as if no screen had been made."""
+    ctx, prepared = texture_context()
+    gray = render(noise_texture(512) if in_view else noise_texture(512, seed=8), FOLLOWED_FRAME_FROM_REF,
+                  (1280, 720))
+    exact = []
+    match = type(prepared.orb).match
+    monkeypatch.setattr(type(prepared.orb), "match", lambda self, *a: exact.append(1) or match(self, *a))
+    features, state = FrameFeatures(ctx, gray, None), RefState()
+    est = search_orb(ctx, prepared, state, gray, features)
+    assert bool(est) == in_view and len(exact) == int(in_view)
+    if in_view:
+        pts = features.orb()[0]
+        q, t = match(prepared.orb, features.orb_signs(), ctx.cfg.orb_ratio)
+        alone = RefState()
+        assert accept(ctx, prepared, alone, gray, pts[q], prepared.orb.points[t])
+        np.testing.assert_array_equal(state.ref_from_undistorted, alone.ref_from_undistorted)
+        assert off_ref_px(state.ref_from_undistorted, FOLLOWED_FRAME_FROM_REF, GRID) < 0.3

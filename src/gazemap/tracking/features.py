@@ -1,5 +1,5 @@
 """Keypoints and matching: RootSIFT with a FLANN k-d tree and Lowe's ratio test; ORB
-with exact Hamming matching for whole-frame searches."""
+for whole-frame searches, screened by hashing, then matched by exact Hamming distances."""
 
 from __future__ import annotations
 
@@ -104,12 +104,39 @@ def detect_orb(gray: NDArray[np.uint8], n_features: int,
 
 
 class OrbIndex:
-    """A reference's ORB features for whole-frame searches: exact brute-force Hamming
-    matching, computed as one matrix product (:func:`two_nearest`)."""
+    """A reference's ORB features for whole-frame searches: screened by hashing
+    (:meth:`screen`), matched by exact brute-force Hamming distances, computed as one
+    matrix product (:func:`two_nearest`)."""
 
     def __init__(self, points: NDArray[np.float64], descriptors: NDArray[np.uint8]):
         self.points, self.descriptors = points, descriptors
         self._signs_t = np.ascontiguousarray(bit_signs(descriptors).T)
+        self._lsh: cv2.FlannBasedMatcher | None = None
+        if len(descriptors) >= 2:
+            self._lsh = cv2.FlannBasedMatcher(_LSH, {"checks": 32})
+            self._lsh.add([descriptors])
+            self._lsh.train()
+
+    def screen(self, descriptors: NDArray[np.uint8],
+               ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Like :meth:`match` by locality-sensitive hashing (FLANN's LSH index): each query
+        compared with the few reference descriptors that share a hash bucket with it, not
+        all.  Approximate (some nearest ones are missed, and a far second nearest, so the
+        ratio test passes more), at a fifth of the cost: it tells whether a reference may
+        be in view."""
+        empty = np.zeros(0, np.intp)
+        if len(descriptors) < 2 or self._lsh is None:
+            return empty, empty
+        q, t = [], []
+        for pair in self._lsh.knnMatch(descriptors, k=2):
+            if len(pair) == 2 and pair[0].distance < ratio * pair[1].distance:
+                q.append(pair[0].queryIdx)
+                t.append(pair[0].trainIdx)
+        if not q:
+            return empty, empty
+        qa, ta = np.array(q, np.intp), np.array(t, np.intp)
+        train, at = np.unique(ta, return_index=True)
+        return qa[at], train
 
     def match(self, signs: NDArray[np.float32], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         """Indices (query, reference) of ratio-test matches of a frame's descriptors, given
@@ -122,6 +149,12 @@ class OrbIndex:
         query = np.nonzero(first < ratio * second)[0]
         train, at = np.unique(best[query], return_index=True)
         return query[at], train
+
+
+_LSH = {"algorithm": 6, "table_number": 8, "key_size": 16, "multi_probe_level": 1}
+"""FLANN's LSH index (algorithm 6): eight hash tables of 16-bit keys, each query also
+probing the buckets one bit away (docs/decisions.md: what fewer probes or shorter keys
+missed)."""
 
 
 def bit_signs(desc: NDArray[np.uint8]) -> NDArray[np.float32]:

@@ -35,16 +35,19 @@ class PreparedReference:
 
 def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReference:
     """Features of a reference, computed once (reduced when it is very large).  OpenCV's
-    random state is seeded first so that the randomized index is the same in every run."""
-    cv2.setRNGSeed(0)
+    random state is seeded before each randomized index is built, so that each is the
+    same in every run, whatever was built before it."""
     gray = ref.gray
     scale = min(1.0, config.reference_max_side / max(gray.shape))
     feats = detect(gray, config.reference_features, ref.mask, scale, config.sift_contrast)
+    cv2.setRNGSeed(0)
+    index = ReferenceIndex(feats)
     small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1 else gray
     mask = None
     if ref.mask is not None:
         mask = cv2.resize(ref.mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
     orb_pts, orb_desc = detect_orb(small, config.orb_reference_features, mask)
+    cv2.setRNGSeed(0)
     orb = OrbIndex((orb_pts + 0.5) / scale - 0.5, orb_desc)
     region = ref.region
     (x0, y0), (x1, _), (_, y1) = region[0], region[1], region[2]
@@ -56,5 +59,5 @@ def prepare_reference(ref: Reference, config: TrackerConfig) -> PreparedReferenc
     pyramid = [gray]
     while min(pyramid[-1].shape) >= 32 and len(pyramid) < 6:
         pyramid.append(cv2.pyrDown(pyramid[-1]))
-    return PreparedReference(ref, ReferenceIndex(feats), orb, np.vstack([top, right, bottom, left]),
+    return PreparedReference(ref, index, orb, np.vstack([top, right, bottom, left]),
                              pyramid, region)

@@ -18,8 +18,8 @@ from .prepared import PreparedReference
 from .state import Array, ChunkState, Context, RefState
 from .view import box_around, region_box, validated
 
-__all__ = ["FrameFeatures", "register_in_region", "register", "accept", "search_due", "search_reference",
-           "find_whole", "whole_candidates"]
+__all__ = ["FrameFeatures", "register_in_region", "register", "accept", "estimated", "search_due",
+           "search_reference", "search_orb", "find_whole", "whole_candidates"]
 
 
 class FrameFeatures:
@@ -27,7 +27,8 @@ class FrameFeatures:
 
     def __init__(self, ctx: Context, gray: NDArray[np.uint8], gaze: Array | None):
         self._ctx, self._gray, self._gaze = ctx, gray, gaze
-        self._orb: tuple[Array, NDArray[np.float32]] | None = None
+        self._orb: tuple[Array, NDArray[np.uint8]] | None = None
+        self._signs: NDArray[np.float32] | None = None
         self._window: Features | None = None
 
     @property
@@ -35,8 +36,8 @@ class FrameFeatures:
         """The frame's gaze point (raw px), or None where it has none."""
         return self._gaze
 
-    def orb(self) -> tuple[Array, NDArray[np.float32]]:
-        """The frame's ORB keypoints and their descriptors as :func:`bit_signs`."""
+    def orb(self) -> tuple[Array, NDArray[np.uint8]]:
+        """The frame's ORB keypoints and their descriptors."""
         if self._orb is None:
             # at the size of a 1280 px wide view, whatever the video's: bounded work a frame
             scale = min(1.0, 1.0 / self._ctx.px)
@@ -46,8 +47,14 @@ class FrameFeatures:
             if scale != 1.0:
                 back = [self._gray.shape[1] / img.shape[1], self._gray.shape[0] / img.shape[0]]
                 pts = (pts + 0.5) * back - 0.5
-            self._orb = pts, bit_signs(desc)
+            self._orb = pts, desc
         return self._orb
+
+    def orb_signs(self) -> NDArray[np.float32]:
+        """The frame's ORB descriptors as :func:`bit_signs`, for exact matching."""
+        if self._signs is None:
+            self._signs = bit_signs(self.orb()[1])
+        return self._signs
 
     def window(self) -> Features | None:
         """SIFT features in the window around the gaze (None without gaze or window)."""
@@ -94,9 +101,22 @@ def register(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np
 
 def accept(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8], frame_pts: Array,
            ref_pts: Array) -> Estimate:
-    """Estimate ``ref_from_undistorted`` from matches; on success take it, align the
-    reference from it (:func:`refine`), and seed the tracked points from the alignment,
-    or, where it fails, from the keypoints' homography (those the reference confirms)."""
+    """Estimate ``ref_from_undistorted`` from matches (:func:`estimated`); on success take
+    it, align the reference from it (:func:`refine`), and seed the tracked points from the
+    alignment, or, where it fails, from the keypoints' homography (those the reference
+    confirms)."""
+    est = estimated(ctx, ref, frame_pts, ref_pts)
+    if est:
+        s.ref_from_undistorted, s.since_anchor = est.h, 0
+        if not refine(ctx, ref, s, gray, polish=bool(ctx.cfg.polish)):
+            seed_confirmed(ctx, ref, s, gray)
+        s.origin, s.origin_gray = s.raw.copy(), gray
+    return est
+
+
+def estimated(ctx: Context, ref: PreparedReference, frame_pts: Array, ref_pts: Array) -> Estimate:
+    """``ref_from_undistorted`` from matches (raw frame px, reference px) by MAGSAC, where
+    it is a plausible view of the reference (:func:`~gazemap.tracking.view.validated`)."""
     cfg = ctx.cfg
     if len(frame_pts) < cfg.min_inliers:
         return Estimate(None, 0, len(frame_pts), "too few matches")
@@ -104,14 +124,7 @@ def accept(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
     finite = np.isfinite(und).all(axis=1)
     est, inl = estimate(und[finite], ref_pts[finite], cfg.ransac_px * ctx.px,
                         cfg.min_inliers, cfg.min_inlier_ratio)
-    if est:
-        est = validated(ctx, est, ref, ref_pts[finite][inl])
-    if est:
-        s.ref_from_undistorted, s.since_anchor = est.h, 0
-        if not refine(ctx, ref, s, gray, polish=bool(ctx.cfg.polish)):
-            seed_confirmed(ctx, ref, s, gray)
-        s.origin, s.origin_gray = s.raw.copy(), gray
-    return est
+    return validated(ctx, est, ref, ref_pts[finite][inl]) if est else est
 
 
 def search_due(ctx: Context, chunk: ChunkState, s: RefState) -> bool:
@@ -133,9 +146,7 @@ def search_reference(ctx: Context, chunk: ChunkState, ref: PreparedReference, s:
     """Search the frame for a reference that is not located: ORB over the whole frame, then
     SIFT where it was lost (until the view moves on), then SIFT and the whole picture around
     the gaze."""
-    pts, signs = search.orb()
-    q, t = ref.orb.match(signs, ctx.cfg.orb_ratio)
-    est = accept(ctx, ref, s, gray, pts[q], ref.orb.points[t])
+    est = search_orb(ctx, ref, s, gray, search)
     if est:
         return est
     cfg = ctx.cfg
@@ -161,6 +172,23 @@ def search_reference(ctx: Context, chunk: ChunkState, ref: PreparedReference, s:
     if not moving_fast(ctx, chunk):
         return est  # a sharp view: SIFT found what can be found
     return find_whole(ctx, chunk, ref, s, gray, search.gaze) or est
+
+
+def search_orb(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
+               search: FrameFeatures) -> Estimate:
+    """Search the whole frame for the reference by ORB: first screened by hashing
+    (:meth:`~gazemap.tracking.features.OrbIndex.screen`, a fifth of the exact match's
+    cost), and only where those matches give a plausible view (:func:`estimated`)
+    matched exactly and accepted (:func:`accept`): nearly every search looks for a
+    reference that is not in view, and wherever one is, the exact match decides its
+    registration."""
+    pts, desc = search.orb()
+    q, t = ref.orb.screen(desc, ctx.cfg.orb_ratio)
+    screened = estimated(ctx, ref, pts[q], ref.orb.points[t])
+    if not screened:
+        return screened
+    q, t = ref.orb.match(search.orb_signs(), ctx.cfg.orb_ratio)
+    return accept(ctx, ref, s, gray, pts[q], ref.orb.points[t])
 
 
 def find_whole(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
