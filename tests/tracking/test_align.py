@@ -3,6 +3,7 @@ by its corners, densely, and as a whole picture in a smear."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -109,3 +110,26 @@ def test_a_whole_picture_pass_that_loses_the_picture_is_not_kept(monkeypatch):
     assert whole_aligned(ctx, prepared, state, gray, off_h, np.array([-18.0, 0.0]))
     np.testing.assert_allclose(state.ref_from_undistorted, true_h)
     assert next(poses, None) is None  # both passes were made
+
+
+def test_a_smeared_picture_filling_the_view_is_aligned_on_a_bounded_view(monkeypatch):
+    """A picture 1.2 times its size in view (a crop of 385k pixels), smeared by 12 px of
+    horizontal motion: aligned densely on its view reduced to ``dense_max_px``, the smear
+    reduced alike, and no full-size view made; it lands within a fifth of a frame pixel."""
+    seen: list[int] = []
+    ecc = align._ecc
+    monkeypatch.setattr(align, "_ecc", lambda warped, *a: seen.append(warped.size) or ecc(warped, *a))
+    monkeypatch.setattr(align, "warp_reference", lambda *a: pytest.fail("a full-size view was made"))
+    ctx, prepared = texture_context()
+    frame_from_ref = slanted(1.2)
+    frame_from_ref[:2, 2] = 60.0, 40.0
+    sharp = render(noise_texture(512), frame_from_ref, (1280, 720))
+    kernel = np.zeros((1, 13), np.float32)
+    kernel[0, :] = 1 / 13
+    gray = cv2.filter2D(sharp, -1, kernel)  # 12 px of motion, both ways about the middle
+    nudge = np.array([[1, 0, 0.8], [0, 1, -0.6], [0, 0, 1.0]])
+    state = RefState(ref_from_undistorted=np.linalg.inv(frame_from_ref) @ nudge)
+    assert refine(ctx, prepared, state, gray, levels=3, blur=np.array([12.0, 0.0]))
+    assert seen and max(seen) <= ctx.cfg.dense_max_px
+    q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
+    assert off_ref_px(state.ref_from_undistorted, frame_from_ref, q) * 1.2 < 0.2  # frame px

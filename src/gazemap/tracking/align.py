@@ -18,7 +18,7 @@ from .prepared import PreparedReference
 from .state import Array, ChunkState, Context, RefState
 from .view import Warped, outline_raw, warp_reduced, warp_reference
 
-__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_ecc", "refine_reduced",
+__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_smeared", "refine_reduced",
            "view_pairs", "ecc_pairs", "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned",
            "distinctness"]
 
@@ -28,23 +28,19 @@ def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
     """Align the reference, warped into the frame by ``s.ref_from_undistorted``, to the frame with
     Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
     ``blur`` (px, a vector) smears the warped reference along a line first, as motion
-    smears the frame.  On success ``s.ref_from_undistorted`` is re-estimated from the correspondences
-    and they become the tracked points.  ``dense`` allows the dense fallback where the
-    corners do not pin the reference down; ``polish`` follows a corner alignment with a
-    dense one (:func:`polish_dense`)."""
+    smears the frame, and aligns it densely instead (:func:`refine_smeared`).  On success
+    ``s.ref_from_undistorted`` is re-estimated from the correspondences and they become
+    the tracked points.  ``dense`` allows the dense fallback where the corners do not pin
+    the reference down; ``polish`` follows a corner alignment with a dense one
+    (:func:`polish_dense`)."""
     assert s.ref_from_undistorted is not None
+    if blur is not None:
+        return refine_smeared(ctx, ref, s, gray, blur)
     view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     if view is None:
         return False
     (x0, y0), crop, warped, inside, mx, my = view
-    warped, inside = smear_along(warped, inside, blur, ctx.cfg.min_smear_px)
-    sel = inside > 0
-    if (blur is not None and np.hypot(*blur) >= ctx.cfg.min_smear_px
-            and np.count_nonzero(inside) < ctx.cfg.min_view_pixels):
-        return False
-    warped = match_levels(warped, crop, sel)
-    if blur is not None:
-        return refine_ecc(ctx, ref, s, warped, crop, inside, mx, my, x0, y0)
+    warped = match_levels(warped, crop, inside > 0)
     if align_corners(ctx, ref, s, warped, crop, inside, mx, my, x0, y0, levels):
         if polish:
             polish_dense(ctx, ref, s, gray)
@@ -53,7 +49,7 @@ def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
         return False
     # the corners do not pin the reference down (they slide along long straight edges):
     # align it densely and track corners seeded from the result that it confirms
-    if not refine_ecc(ctx, ref, s, warped, crop, inside, mx, my, x0, y0):
+    if not refine_reduced(ctx, ref, s, gray):
         return False
     seed_confirmed(ctx, ref, s, gray)
     return True
@@ -127,15 +123,25 @@ def align_corners(ctx: Context, ref: PreparedReference, s: RefState, warped: NDA
     return adopt(ctx, ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
 
 
-def refine_ecc(ctx: Context, ref: PreparedReference, s: RefState, warped: NDArray[np.uint8],
-               crop: NDArray[np.uint8], inside: NDArray[np.uint8], mx: NDArray[np.float32],
-               my: NDArray[np.float32], x0: int, y0: int) -> bool:
-    """Dense alignment (ECC, Evangelidis & Psarakis 2008) of the warped reference to the
-    frame crop, using every pixel's intensity: for smeared frames (corners and blobs are
-    gone, intensities remain) and where corners slide along edges."""
-    scale = work_scale(inside.shape, ctx.cfg.dense_max_px)
-    (warped, crop), small = reduced((warped, crop), inside, scale)
-    pairs = ecc_pairs(ctx, warped, crop, inside, mx, my, x0, y0, small=small)
+def refine_smeared(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
+                   blur: Array) -> bool:
+    """Align the reference densely (ECC, Evangelidis & Psarakis 2008) from where
+    ``s.ref_from_undistorted`` puts it, smeared along ``blur`` (px, a vector) as motion
+    smears the frame: corners and blobs are gone in such a frame, intensities remain.  On
+    its view at most ``dense_max_px`` large (:func:`~gazemap.tracking.view.warp_reduced`),
+    the smear reduced alike; the alignment's correspondences are adopted.  False where
+    too little of the smeared picture stays in view or the alignment fails."""
+    assert s.ref_from_undistorted is not None
+    small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    if small is None:
+        return False
+    view, small_from_crop = small
+    f = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
+    warped, inside = smear_along(view.image, view.inside, blur * f, ctx.cfg.min_smear_px * f)
+    if np.hypot(*blur) >= ctx.cfg.min_smear_px and np.count_nonzero(inside) < ctx.cfg.min_view_pixels * f * f:
+        return False
+    warped = match_levels(warped, view.crop, inside > 0)
+    pairs = view_pairs(ctx, view._replace(inside=inside), small_from_crop, warped, view.crop)
     return pairs is not None and adopt(ctx, ref, s, *pairs)
 
 
@@ -171,20 +177,15 @@ def view_pairs(ctx: Context, view: Warped, small_from_crop: Array | None,
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
               crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
               mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int,
-              iterations: int | None = None, small: tuple[NDArray[np.uint8], Array] | None = None,
-              inverse: bool = False) -> tuple[Array, Array] | None:
+              iterations: int | None = None, inverse: bool = False) -> tuple[Array, Array] | None:
     """ECC's alignment of the warped reference to the frame crop as correspondences
     (raw frame pixels, reference pixels) on a grid of it (``dense_grid`` a side); None where it fails
-    or correlates below ``blur_min_correlation``.  With ``small`` (the mask of the
-    crop reduced by :func:`reduced` and ``small_from_crop``), ``warped`` and ``crop``
-    are the reduced images and the alignment is carried back to the crop's pixels.
-    ``inverse``: by ECC's inverse compositional form (:func:`_ecc`)."""
-    mask, small_from_crop = small if small is not None else (inside, np.eye(3))
+    or correlates below ``blur_min_correlation``.  ``inverse``: by ECC's inverse
+    compositional form (:func:`_ecc`)."""
     most = ctx.cfg.dense_iterations if iterations is None else iterations
-    found = coarse_to_fine(ctx, warped, crop, mask, most, inverse)
+    found = coarse_to_fine(ctx, warped, crop, inside, most, inverse)
     if found is None or found[0] < ctx.cfg.blur_min_correlation:
         return None
-    warp = np.linalg.inv(small_from_crop) @ found[1] @ small_from_crop
     hh, ww = inside.shape
     # on whole crop pixels, where the maps give each point's reference coordinates
     n = ctx.cfg.dense_grid
@@ -194,7 +195,7 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     cx, cy = gx.ravel()[keep], gy.ravel()[keep]
     if len(cx) < ctx.cfg.min_inliers:
         return None
-    frame_xy = apply(warp, np.column_stack([cx, cy])) + [x0, y0]
+    frame_xy = apply(found[1], np.column_stack([cx, cy])) + [x0, y0]
     return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
 
