@@ -103,6 +103,12 @@ def detect_orb(gray: NDArray[np.uint8], n_features: int,
     return np.array([k.pt for k in kps], np.float64), desc
 
 
+_LSH = {"algorithm": 6, "table_number": 8, "key_size": 16, "multi_probe_level": 1}
+"""FLANN's LSH index (algorithm 6): eight hash tables of 16-bit keys, each query also
+probing the buckets one bit away (docs/decisions.md: what fewer probes or shorter keys
+missed)."""
+
+
 class OrbIndex:
     """A reference's ORB features for whole-frame searches: screened by hashing
     (:meth:`screen`), matched by exact brute-force Hamming distances, computed as one
@@ -149,12 +155,6 @@ class OrbIndex:
         query = np.nonzero(first < ratio * second)[0]
         train, at = np.unique(best[query], return_index=True)
         return query[at], train
-
-
-_LSH = {"algorithm": 6, "table_number": 8, "key_size": 16, "multi_probe_level": 1}
-"""FLANN's LSH index (algorithm 6): eight hash tables of 16-bit keys, each query also
-probing the buckets one bit away (docs/decisions.md: what fewer probes or shorter keys
-missed)."""
 
 
 def bit_signs(desc: NDArray[np.uint8]) -> NDArray[np.float32]:
