@@ -117,11 +117,7 @@ class OrbIndex:
     def __init__(self, points: NDArray[np.float64], descriptors: NDArray[np.uint8]):
         self.points, self.descriptors = points, descriptors
         self._signs_t = np.ascontiguousarray(bit_signs(descriptors).T)
-        self._lsh: cv2.FlannBasedMatcher | None = None
-        if len(descriptors) >= 2:
-            self._lsh = cv2.FlannBasedMatcher(_LSH, {"checks": 32})
-            self._lsh.add([descriptors])
-            self._lsh.train()
+        self._lsh = cv2.flann.Index(descriptors, _LSH) if len(descriptors) >= 2 else None
 
     def screen(self, descriptors: NDArray[np.uint8],
                ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
@@ -133,16 +129,11 @@ class OrbIndex:
         empty = np.zeros(0, np.intp)
         if len(descriptors) < 2 or self._lsh is None:
             return empty, empty
-        q, t = [], []
-        for pair in self._lsh.knnMatch(descriptors, k=2):
-            if len(pair) == 2 and pair[0].distance < ratio * pair[1].distance:
-                q.append(pair[0].queryIdx)
-                t.append(pair[0].trainIdx)
-        if not q:
-            return empty, empty
-        qa, ta = np.array(q, np.intp), np.array(t, np.intp)
-        train, at = np.unique(ta, return_index=True)
-        return qa[at], train
+        idx, dist = self._lsh.knnSearch(descriptors, 2, params={})
+        found = (idx[:, 1] >= 0) & (dist[:, 0] < ratio * dist[:, 1].astype(np.float64))
+        query = np.nonzero(found)[0]
+        train, at = np.unique(idx[query, 0], return_index=True)
+        return query[at], train.astype(np.intp)
 
     def match(self, signs: NDArray[np.float32], ratio: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         """Indices (query, reference) of ratio-test matches of a frame's descriptors, given
