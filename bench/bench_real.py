@@ -5,7 +5,8 @@ and what share of the gaze got each status.
 
 keyframe
     Each recording mapped onto its middle frame as the keyframe (the thesis's workflow,
-    without ROIs: the whole undistorted frame is the reference).
+    without ROIs: the whole undistorted frame is the reference), by gazemap and by the
+    naive peer given that undistorted frame as its reference photo.
 reference
     Each recording mapped onto a reference photo cut from one of its frames (what fills
     much of the view: the Neon wearer's view through a window, the Invisible wearer's
@@ -40,7 +41,7 @@ from naive import naive_map  # noqa: E402
 import gazemap  # noqa: E402
 from gazemap import open_recording  # noqa: E402
 from gazemap.mapping import map_recording  # noqa: E402
-from gazemap.mapping.keyframe import map_keyframe  # noqa: E402
+from gazemap.mapping.keyframe import keyframe_aois, map_keyframe  # noqa: E402
 from gazemap.references import load_reference  # noqa: E402
 from gazemap.video import VideoReader  # noqa: E402
 
@@ -83,10 +84,13 @@ def _agreement(a, b, name: str, width: int) -> str:
 
 
 def _keyframe(name: str, rec, turns: int) -> None:
-    key = rec.frame_count // 2
-    s, result = _timed(lambda: map_keyframe(rec, key), turns)
-    print(f"| {name} | keyframe {key} | {rec.frame_count} | {rec.size[0]}x{rec.size[1]} | {s:.2f} | "
-          f"{rec.frame_count / s:.1f} | | | | {_statuses(result)} |", flush=True)
+    frame = rec.frame_count // 2
+    s, result = _timed(lambda: map_keyframe(rec, frame), turns)
+    key, _ = keyframe_aois(rec, frame, None)
+    ns, naive = _timed(lambda: naive_map(rec, [key]), turns)
+    print(f"| {name} | keyframe {frame} | {rec.frame_count} | {rec.size[0]}x{rec.size[1]} | {s:.2f} | "
+          f"{rec.frame_count / s:.1f} | {rec.frame_count / ns:.1f} | {ns / s:.1f}x | "
+          f"{_agreement(result, naive, key.name, key.size[0])} | {_statuses(result)} |", flush=True)
 
 
 def _reference(name: str, rec, turns: int, tmp: Path) -> None:
