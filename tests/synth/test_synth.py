@@ -188,14 +188,15 @@ def test_rendering_is_deterministic(tmp_path):
 
 
 _SCRIPT = """
-from gazemap.synth import SynthOptions, synthesize
-{guard}synthesize({out!r}, SynthOptions(scene="calm", seconds=0.5, width=1920, height=1080))
+from gazemap.synth import SynthOptions, make, synthesize
+make._POOL_MIN_PIXELS = 0  # a small clip rendered as a large one would be
+{guard}synthesize({out!r}, SynthOptions(scene="calm", seconds=0.5, width=320, height=180))
 """
 
 
 def test_a_script_without_a_main_guard_renders_in_process_to_the_same_clip(tmp_path):
-    """A clip this large is rendered by spawned workers, which re-import the calling
-    script; one without a main guard must not hang but render the same frames here."""
+    """A large clip is rendered by spawned workers, which re-import the calling script;
+    one without a main guard must not hang but render the same frames here."""
     outs = {}
     for name, guard in (("bare", ""), ("guarded", 'if __name__ == "__main__":\n    ')):
         script = tmp_path / f"{name}.py"

@@ -127,6 +127,9 @@ def _write_json(path: Path, data: Any) -> None:
 
 # ------------------------------------------------------------------------ frames
 _STATE: dict[str, Any] = {}
+_POOL_MIN_PIXELS = 3e7
+"""Fewest pixels a clip renders (width x height x frames) for two worker processes to pay
+for their start (count)."""
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -151,7 +154,7 @@ def _render_video(path: Path, opt: SynthOptions, seconds: float, frame_rel: Arra
     that rebuild the same scene from the options (results do not depend on it)."""
     camera = synth_camera(opt)
     pixels = camera.width * camera.height * len(frame_rel)
-    pool = _worker_pool(opt, seconds) if pixels > 3e7 and (os.cpu_count() or 1) > 1 else None
+    pool = _worker_pool(opt, seconds) if pixels > _POOL_MIN_PIXELS and (os.cpu_count() or 1) > 1 else None
     if pool is None:
         _setup(opt, seconds)
     rows: list[dict[str, Any]] = []
