@@ -12,13 +12,13 @@ from numpy.typing import NDArray
 from ..geometry import apply
 from .ecc import ecc_homography
 from .motion import smear_along
-from .pixels import correlation, match_levels, reduced, ref_coords, work_scale
+from .pixels import correlation, match_levels, reduced, reduction, ref_coords, work_scale
 from .points import adopt, seed_confirmed
 from .prepared import PreparedReference
 from .state import Array, ChunkState, Context, RefState
 from .view import Warped, outline_raw, warp_reduced, warp_reference
 
-__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_smeared", "refine_reduced",
+__all__ = ["refine", "refine_blurred", "align_in_place", "align_corners", "refine_reduced",
            "view_pairs", "ecc_pairs", "coarse_to_fine", "polish_dense", "aligned_smeared", "whole_aligned",
            "distinctness"]
 
@@ -28,14 +28,14 @@ def refine(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.u
     """Align the reference, warped into the frame by ``s.ref_from_undistorted``, to the frame with
     Lucas-Kanade on its corners: sub-pixel correspondences over the whole picture.
     ``blur`` (px, a vector) smears the warped reference along a line first, as motion
-    smears the frame, and aligns it densely instead (:func:`refine_smeared`).  On success
+    smears the frame, and aligns it densely instead (:func:`refine_reduced`).  On success
     ``s.ref_from_undistorted`` is re-estimated from the correspondences and they become
     the tracked points.  ``dense`` allows the dense fallback where the corners do not pin
     the reference down; ``polish`` follows a corner alignment with a dense one
     (:func:`polish_dense`)."""
     assert s.ref_from_undistorted is not None
     if blur is not None:
-        return refine_smeared(ctx, ref, s, gray, blur)
+        return refine_reduced(ctx, ref, s, gray, blur)
     view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     if view is None:
         return False
@@ -123,38 +123,27 @@ def align_corners(ctx: Context, ref: PreparedReference, s: RefState, warped: NDA
     return adopt(ctx, ref, s, nxt.reshape(-1, 2)[good] + [x0, y0], ref_xy)
 
 
-def refine_smeared(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
-                   blur: Array) -> bool:
+def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
+                   blur: Array | None = None) -> bool:
     """Align the reference densely (ECC, Evangelidis & Psarakis 2008) from where
-    ``s.ref_from_undistorted`` puts it, smeared along ``blur`` (px, a vector) as motion
-    smears the frame: corners and blobs are gone in such a frame, intensities remain.  On
-    its view at most ``dense_max_px`` large (:func:`~gazemap.tracking.view.warp_reduced`),
-    the smear reduced alike; the alignment's correspondences are adopted.  False where
-    too little of the smeared picture stays in view or the alignment fails."""
+    ``s.ref_from_undistorted`` puts it, on its view warped straight at most
+    ``dense_max_px`` large (:func:`~gazemap.tracking.view.warp_reduced`), and adopt the
+    alignment's correspondences.  ``blur`` (px, a vector) smears the warped reference
+    along it first, reduced with the view, as motion smears the frame: corners and blobs
+    are gone in such a frame, intensities remain.  False where too little of the smeared
+    picture stays in view or the alignment fails, the state then as it was."""
     assert s.ref_from_undistorted is not None
     small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
     if small is None:
         return False
     view, small_from_crop = small
-    f = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
-    warped, inside = smear_along(view.image, view.inside, blur * f, ctx.cfg.min_smear_px * f)
-    if np.hypot(*blur) >= ctx.cfg.min_smear_px and np.count_nonzero(inside) < ctx.cfg.min_view_pixels * f * f:
-        return False
-    warped = match_levels(warped, view.crop, inside > 0)
-    pairs = view_pairs(ctx, view._replace(inside=inside), small_from_crop, warped, view.crop)
-    return pairs is not None and adopt(ctx, ref, s, *pairs)
-
-
-def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> bool:
-    """Align the reference densely (ECC) from where ``s.ref_from_undistorted`` puts it, on
-    its view warped straight at most ``dense_max_px`` large
-    (:func:`~gazemap.tracking.view.warp_reduced`), and adopt the alignment's
-    correspondences; False where it fails, the state then as it was."""
-    assert s.ref_from_undistorted is not None
-    small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
-    if small is None:
-        return False
-    view, small_from_crop = small
+    if blur is not None:
+        f = reduction(small_from_crop)
+        image, inside = smear_along(view.image, view.inside, blur * f, ctx.cfg.min_smear_px * f)
+        smeared = np.hypot(*blur) >= ctx.cfg.min_smear_px
+        if smeared and np.count_nonzero(inside) < ctx.cfg.min_view_pixels * f * f:
+            return False
+        view = view._replace(image=image, inside=inside)
     pairs = view_pairs(ctx, view, small_from_crop, match_levels(view.image, view.crop, view.inside > 0),
                        view.crop)
     return pairs is not None and adopt(ctx, ref, s, *pairs)

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "small_from", "flattened",
-           "wide_blur", "ref_coords"]
+__all__ = ["match_levels", "correlation", "high_passed", "work_scale", "reduced", "small_from", "reduction",
+           "flattened", "wide_blur", "ref_coords"]
 
 Array = NDArray[np.floating]
 
@@ -69,6 +69,12 @@ def small_from(sx: float, sy: float) -> Array:
     """The homography from an image's pixels to those of its reduction by ``sx``, ``sy``
     (area averaging: pixel centres at integers in both)."""
     return np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+
+
+def reduction(small_from_crop: Array | None) -> float:
+    """The linear factor of a reduction :func:`small_from` gives (1 for None, no reduction):
+    the geometric mean of its two axes'."""
+    return 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
 
 
 def flattened(img: NDArray[np.uint8], sigma: float) -> NDArray[np.float32]:

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .align import view_pairs
-from .pixels import flattened, match_levels, ref_coords
+from .pixels import flattened, match_levels, reduction, ref_coords
 from .points import fit_points, flow_from_reference
 from .prepared import PreparedReference
 from .state import Array, Context, RefState
@@ -79,7 +79,7 @@ def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped,
     # the frame fills the warped image around the picture, so that the blur divided
     # out near its outline is the frame's there too
     filled = np.where(inside > 0, match_levels(view.image, crop, inside > 0), crop)
-    scale = 1.0 if small_from_crop is None else float(np.sqrt(small_from_crop[0, 0] * small_from_crop[1, 1]))
+    scale = reduction(small_from_crop)
     sigma = ctx.cfg.snap_dense_flatten_px * scale
     pairs = view_pairs(ctx, view, small_from_crop, flattened(filled, sigma), flattened(crop, sigma),
                        ctx.cfg.snap_dense_iterations, inverse=True)
