@@ -190,6 +190,8 @@ def test_rendering_is_deterministic(tmp_path):
 _SCRIPT = """
 from gazemap.synth import SynthOptions, make, synthesize
 make._POOL_MIN_PIXELS = 0  # a small clip rendered as a large one would be
+pool = make._worker_pool
+make._worker_pool = lambda *a: print("pool", (got := pool(*a)) is not None) or got
 {guard}synthesize({out!r}, SynthOptions(scene="calm", seconds=0.5, width=320, height=180))
 """
 
@@ -205,6 +207,7 @@ def test_a_script_without_a_main_guard_renders_in_process_to_the_same_clip(tmp_p
         done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                               timeout=240)
         assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == ["pool", str(bool(guard))]  # workers only where guarded
     for name in ("scene.mp4", "gaze.csv", "truth/gaze.csv", "truth/frames.csv"):
         assert (outs["bare"] / name).read_bytes() == (outs["guarded"] / name).read_bytes(), name
 

@@ -169,15 +169,20 @@ def test_the_whole_frame_search_matches_exactly_only_where_the_screen_finds_the_
     ctx, prepared = texture_context()
     gray = render(noise_texture(512) if in_view else noise_texture(512, seed=8), FOLLOWED_FRAME_FROM_REF,
                   (1280, 720))
-    exact = []
+    exact, accepted = [], []
     match = type(prepared.orb).match
     monkeypatch.setattr(type(prepared.orb), "match", lambda self, *a: exact.append(1) or match(self, *a))
+    monkeypatch.setattr(search, "accept", lambda *a: accepted.append(a[4:]) or accept(*a))
     features, state = FrameFeatures(ctx, gray, None), RefState()
     est = search_orb(ctx, prepared, state, gray, features)
     assert bool(est) == in_view and len(exact) == int(in_view)
     if in_view:
         pts = features.orb()[0]
         q, t = match(prepared.orb, features.orb_signs(), ctx.cfg.orb_ratio)
+        # what is accepted is the exact match's, not the screen's
+        assert len(accepted) == 1
+        np.testing.assert_array_equal(accepted[0][0], pts[q])
+        np.testing.assert_array_equal(accepted[0][1], prepared.orb.points[t])
         alone = RefState()
         assert accept(ctx, prepared, alone, gray, pts[q], prepared.orb.points[t])
         np.testing.assert_array_equal(state.ref_from_undistorted, alone.ref_from_undistorted)
