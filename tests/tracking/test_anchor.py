@@ -16,7 +16,7 @@ from gazemap.tracking.homography import Estimate
 from gazemap.tracking.points import seed_points
 from gazemap.tracking.prepared import prepare_reference
 from gazemap.tracking.search import FrameFeatures
-from gazemap.tracking.state import LOST, REGISTERED, TRACKED, RefState
+from gazemap.tracking.state import LOST, REGISTERED, TRACKED, FrameGaze, RefState
 
 from .scenes import (
     FOLLOWED_FRAME_FROM_REF,
@@ -244,3 +244,31 @@ def test_each_frame_is_handed_on_with_the_views_motion_into_it(monkeypatch):
     assert [i for i, _ in seen] == [0, 1, 2, 2, 1, 0, 3, 4, 5]
     for index, motion in seen:
         assert motion == pytest.approx([0.0, 0.0] if index == 0 else [12.0, -4.0], abs=1.0)
+
+
+def test_tracked_frames_are_snapped_where_the_gaze_is_near_the_picture(monkeypatch):
+    """A texture moving 3 px per frame, looked at in frames 0-5 and not after (the gaze
+    at the far corner of the view): only frames whose gaze point is near the picture are
+    snapped to the reference (``snap_gaze_margin``), the others stay located by their
+    tracked points at the true pose; without the gaze every tracked frame is snapped."""
+    ref = noise_texture(512)
+    ctx, prepared = texture_context()
+    poses = [FOLLOWED_FRAME_FROM_REF + np.array([[0, 0, 3.0 * i], [0, 0, -1.0 * i], [0, 0, 0]])
+             for i in range(12)]
+    frames = [(i, render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]
+    on = np.array([apply(pose, np.array([[256.0, 256.0]]))[0] for pose in poses])
+    raw = np.where(np.arange(12)[:, None] < 6, on, [1260.0, 700.0])
+    gaze = FrameGaze(raw, ctx.camera.undistorted_from_raw(raw, ctx.p))
+    snapped: list[int] = []
+    snap = anchor.snap_tracked
+    monkeypatch.setattr(anchor, "snap_tracked",
+                        lambda c, r, s, gray: snapped.append(next(i for i, f in frames if f is gray)) or snap(c, r, s, gray))
+    tracker = AnchorTracker(ctx.camera, ctx.p, [prepared])
+    for given, expected in ((gaze, set(range(1, 6))), (None, set(range(1, 12)))):
+        snapped.clear()
+        res = tracker.run_chunk(iter(frames), 0, 12, gaze=given)
+        tracked = {i for i in range(12) if res.status["tex"][i] == TRACKED}
+        assert set(snapped) == expected & tracked and tracked >= {1, 2, 3, 6, 7, 8}
+        q = np.array([[256.0, 256.0], [100.0, 400.0]])
+        for h, pose in zip(res.homographies["tex"], poses, strict=True):
+            assert off_ref_px(h, pose, q) < 0.1  # ref px

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import CameraModel
+from ..geometry import apply
 from ..lattice import RawLattice
 from .align import align_in_place, aligned_smeared
 from .backward import backfill, settle_back
@@ -103,6 +104,7 @@ class AnchorTracker:
         inl = {n: np.zeros(count, np.int32) for n in names}
         states = {n: RefState() for n in names}
         chunk = ChunkState.new(ctx)
+        chunk.gaze_given = gaze is not None
         history: deque[NDArray[np.uint8]] = deque(maxlen=ctx.cfg.backfill_frames + 1)
         prev = None
         for index, frame in frames:
@@ -205,9 +207,29 @@ def step_frame(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefSt
             return REGISTERED, est.inliers
     if s.ref_from_undistorted is None:
         return LOST, 0
-    if cfg.snap and tracked:
+    if tracked and _snaps(ctx, chunk, ref, s):
         snap_tracked(ctx, ref, s, gray)
     return TRACKED, tracked
+
+
+def _snaps(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState) -> bool:
+    """Whether a tracked frame is snapped to the reference (``snap``): where the chunk is
+    given the gaze, only where the frame's gaze point lies on the picture or within
+    ``snap_gaze_margin`` of its size around it.  The snap, the densest alignment of a
+    tracked frame, is what holds a gaze sample's place on the picture and the occlusion
+    check's look at it; a picture the gaze is away from stays located by its tracked
+    points."""
+    cfg = ctx.cfg
+    if not cfg.snap or cfg.snap_gaze_margin is None or not chunk.gaze_given:
+        return cfg.snap
+    und = chunk.gaze_history[-1] if chunk.gaze_history else None
+    if und is None:
+        return False
+    assert s.ref_from_undistorted is not None
+    x, y = apply(s.ref_from_undistorted, np.reshape(und, (1, 2)))[0]
+    w, h = ref.reference.size
+    m = cfg.snap_gaze_margin
+    return bool(-m * w <= x <= (1 + m) * w and -m * h <= y <= (1 + m) * h)
 
 
 def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,

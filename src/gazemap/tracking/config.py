@@ -202,6 +202,12 @@ class TrackerConfig:
     """Re-estimate each tracked frame's homography from its points aligned to the warped
     reference (:func:`~gazemap.tracking.snap.snap_points`; where ``snap_dense`` is off or
     fails), in keyframe mode as well."""
+    snap_gaze_margin: float | None = 0.25
+    """Where the tracker is given the gaze, a tracked frame is snapped (``snap``) only where
+    its gaze point lies on the picture or within this share of the picture's size around
+    it (share; None: every tracked frame).  The snap decides where a gaze sample falls on
+    the picture and whether something hides it there; elsewhere the tracked homography
+    keeps the picture located (and is what its ``homographies.csv`` gives for the frame)."""
     snap_dense: bool | None = None
     """Align each tracked frame densely (ECC, every pixel's intensity) from where its
     tracked points put the reference, before the corner snap, which is the fallback where

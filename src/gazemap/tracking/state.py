@@ -118,12 +118,14 @@ class ChunkState:
     (:class:`MotionGate`), the undistorted gaze and the view's motion into each of the
     last ``backfill_frames + 1`` frames (px, a vector), and the camera's turn from frame
     j + 1 into frame j, by j (every reference followed back through those frames takes
-    the same)."""
+    the same); and whether the chunk is given the gaze at all (``gaze_given``: a frame
+    without a gaze point then has none to map)."""
 
     gate: MotionGate
     gaze_history: deque[Array | None]
     view_motion: deque[Array]
     turns: dict[int, Array | None] = field(default_factory=dict)
+    gaze_given: bool = False
 
     @classmethod
     def new(cls, ctx: Context) -> ChunkState:
