@@ -261,8 +261,12 @@ def test_tracked_frames_are_snapped_where_the_gaze_is_near_the_picture(monkeypat
     gaze = FrameGaze(raw, ctx.camera.undistorted_from_raw(raw, ctx.p))
     snapped: list[int] = []
     snap = anchor.snap_tracked
-    monkeypatch.setattr(anchor, "snap_tracked",
-                        lambda c, r, s, gray: snapped.append(next(i for i, f in frames if f is gray)) or snap(c, r, s, gray))
+
+    def snap_spy(ctx, prepared_ref, state, gray):
+        snapped.append(next(i for i, f in frames if f is gray))
+        return snap(ctx, prepared_ref, state, gray)
+
+    monkeypatch.setattr(anchor, "snap_tracked", snap_spy)
     tracker = AnchorTracker(ctx.camera, ctx.p, [prepared])
     for given, expected in ((gaze, set(range(1, 6))), (None, set(range(1, 12)))):
         snapped.clear()
