@@ -103,8 +103,7 @@ class AnchorTracker:
         st = {n: np.zeros(count, np.int8) for n in names}
         inl = {n: np.zeros(count, np.int32) for n in names}
         states = {n: RefState() for n in names}
-        chunk = ChunkState.new(ctx)
-        chunk.gaze_given = gaze is not None
+        chunk = ChunkState.new(ctx, gaze_given=gaze is not None)
         history: deque[NDArray[np.uint8]] = deque(maxlen=ctx.cfg.backfill_frames + 1)
         prev = None
         for index, frame in frames:

@@ -128,10 +128,11 @@ class ChunkState:
     gaze_given: bool = False
 
     @classmethod
-    def new(cls, ctx: Context) -> ChunkState:
+    def new(cls, ctx: Context, gaze_given: bool = False) -> ChunkState:
         """A chunk's fresh state: a new motion gate and histories as long as the backfill."""
         keep = ctx.cfg.backfill_frames + 1
-        return cls(MotionGate(ctx.camera.width, ctx.camera.height), deque(maxlen=keep), deque(maxlen=keep))
+        return cls(MotionGate(ctx.camera.width, ctx.camera.height), deque(maxlen=keep), deque(maxlen=keep),
+                   gaze_given=gaze_given)
 
 
 @dataclass
