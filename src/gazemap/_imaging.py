@@ -44,3 +44,12 @@ def inside(xy: NDArray, size: tuple[int, int]) -> NDArray[np.bool_]:
     w, h = size
     with np.errstate(invalid="ignore"):
         return (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5)
+
+
+def within_grown(xy: NDArray, size: tuple[int, int], reach: float) -> NDArray[np.bool_]:
+    """Points (..., 2) within a picture of ``size`` (W, H) grown by ``reach`` times its
+    size on every side (its own coordinates, corners at 0 and W, H)."""
+    w, h = size
+    x, y = xy[..., 0], xy[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (x >= -reach * w) & (x <= (1 + reach) * w) & (y >= -reach * h) & (y <= (1 + reach) * h)

@@ -247,8 +247,9 @@ def test_each_frame_is_handed_on_with_the_views_motion_into_it(monkeypatch):
 
 
 def test_tracked_frames_are_snapped_where_the_gaze_is_near_the_picture(monkeypatch):
-    """A texture moving 3 px per frame, looked at in frames 0-5 and not after (the gaze
-    at the far corner of the view): only frames whose gaze point is near the picture are
+    """A texture moving 3 px per frame, looked at in frames 0-2, just left of it in frames
+    3-5 (60 of its 512 px off, within the margin) and not after (the gaze at the far
+    corner of the view): only frames whose gaze point is on or near the picture are
     snapped to the reference (``snap_gaze_margin``), the others stay located by their
     tracked points at the true pose; without the gaze every tracked frame is snapped."""
     ref = noise_texture(512)
@@ -256,8 +257,9 @@ def test_tracked_frames_are_snapped_where_the_gaze_is_near_the_picture(monkeypat
     poses = [FOLLOWED_FRAME_FROM_REF + np.array([[0, 0, 3.0 * i], [0, 0, -1.0 * i], [0, 0, 0]])
              for i in range(12)]
     frames = [(i, render(ref, pose, (1280, 720))) for i, pose in enumerate(poses)]
-    on = np.array([apply(pose, np.array([[256.0, 256.0]]))[0] for pose in poses])
-    raw = np.where(np.arange(12)[:, None] < 6, on, [1260.0, 700.0])
+    looked_at = [[256.0, 256.0]] * 3 + [[-60.0, 256.0]] * 3  # reference px
+    near = np.array([apply(pose, np.array([xy]))[0] for pose, xy in zip(poses[:6], looked_at, strict=True)])
+    raw = np.vstack([near, np.tile([1260.0, 700.0], (6, 1))])
     gaze = FrameGaze(raw, ctx.camera.undistorted_from_raw(raw, ctx.p))
     snapped: list[int] = []
     snap = anchor.snap_tracked

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .._imaging import within_grown
 from ..geometry import apply_each, convex, image_corners, inverse
 
 __all__ = ["located_positions"]
@@ -153,10 +154,7 @@ def near_reference(nodes: Array, size: tuple[int, int], reach: float) -> NDArray
     the sample: false hits.  Within that reach the cubic stands: in a fast turn a gaze
     point on the picture lies up to about a width and a half off it in the outer
     frames."""
-    w, h = size
-    x, y = nodes[..., 0], nodes[..., 1]
-    inside = (x >= -reach * w) & (x <= (1 + reach) * w) & (y >= -reach * h) & (y <= (1 + reach) * h)
-    return np.asarray(inside.all(axis=1))
+    return np.asarray(within_grown(nodes, size, reach).all(axis=1))
 
 
 def _lagrange_weights(nodes: Array, t: Array) -> Array:

@@ -46,6 +46,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .._imaging import within_grown
 from ..camera import CameraModel
 from ..geometry import apply
 from ..lattice import RawLattice
@@ -225,10 +226,8 @@ def _snaps(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState)
     if und is None:
         return False
     assert s.ref_from_undistorted is not None
-    x, y = apply(s.ref_from_undistorted, np.reshape(und, (1, 2)))[0]
-    w, h = ref.reference.size
-    m = cfg.snap_gaze_margin
-    return bool(-m * w <= x <= (1 + m) * w and -m * h <= y <= (1 + m) * h)
+    on_ref = apply(s.ref_from_undistorted, np.reshape(und, (1, 2)))
+    return bool(within_grown(on_ref, ref.reference.size, cfg.snap_gaze_margin)[0])
 
 
 def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,
