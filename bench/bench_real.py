@@ -65,12 +65,22 @@ def _statuses(result) -> str:
 
 
 def cut_reference(rec, name: str, out: Path) -> Path:
-    """The reference photo of recording ``name`` (CUTS: a box of one of its frames), written into ``out``."""
+    """The reference photo of recording ``name``: a box of one of its frames (CUTS, raw
+    pixels), cut from that frame undistorted at the lens's own scale at its centre (the
+    largest upright box within the box's undistorted outline), written into ``out``.  A
+    photo of what the box shows has no lens distortion; the raw box, bent by the Neon's
+    lens, fits no homography (docs/decisions.md)."""
     frame, (x0, y0, x1, y1) = CUTS[name]
+    p = rec.camera.camera_matrix
     with VideoReader(rec.video_path) as reader:
         img = reader.read(frame, gray=False)
+    mx, my = rec.camera.undistortion_maps(p)
+    flat = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    box = rec.camera.undistorted_from_raw(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float), p)
+    u0, v0 = np.ceil(np.maximum(box[0], box[3] * [1, 0] + box[1] * [0, 1])).astype(int)
+    u1, v1 = np.floor(np.minimum(box[2], box[1] * [1, 0] + box[3] * [0, 1])).astype(int)
     path = out / f"{name}_cut.png"
-    cv2.imwrite(str(path), img[y0:y1, x0:x1])
+    cv2.imwrite(str(path), flat[v0:v1, u0:u1])  # the largest upright box inside the bent one
     return path
 
 

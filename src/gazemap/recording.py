@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .camera import CameraModel
 
-__all__ = ["Gaze", "Recording", "Problem", "describe", "check_clock", "LOW_CONFIDENCE"]
+__all__ = ["Gaze", "Recording", "Problem", "describe", "check_clock", "clock_shift", "LOW_CONFIDENCE"]
 
 LOW_CONFIDENCE = 0.6
 """Confidence below which a sample counts as unreliable (Pupil Labs' guidance)."""
@@ -224,18 +224,30 @@ def _video_problems(rec: Recording) -> list[Problem]:
     return out
 
 
-def _clock_problems(rec: Recording) -> list[Problem]:
-    """A gaze clock that does not meet the video's, with the offset that would line up
-    their starts."""
+def clock_shift(rec: Recording) -> float | None:
+    """Seconds to add to the gaze's times to line up its first sample with the first
+    frame, where the gaze clock does not meet the video's (under :data:`CLOCK_MEET` of
+    the samples within the video, and an overlap under that share of it); None where
+    it does."""
     t = rec.gaze.timestamps
     if len(t) == 0:
-        return []
+        return None
     ft, step = rec.frame_times, rec.frame_interval
     within = float(np.mean((t >= ft[0] - step) & (t <= ft[-1] + step)))
     overlap = max(0.0, min(t[-1], ft[-1] + step) - max(t[0], ft[0]))
     if within >= CLOCK_MEET or overlap >= CLOCK_MEET * rec.duration:
+        return None
+    return float(ft[0] - t[0])
+
+
+def _clock_problems(rec: Recording) -> list[Problem]:
+    """A gaze clock that does not meet the video's, with the offset that would line up
+    their starts."""
+    shift = clock_shift(rec)
+    if shift is None:
         return []
-    shift = float(ft[0] - t[0])
+    t, ft, step = rec.gaze.timestamps, rec.frame_times, rec.frame_interval
+    within = float(np.mean((t >= ft[0] - step) & (t <= ft[-1] + step)))
     if rec.metadata.get("format") == "generic":
         offset = float(rec.metadata.get("clock_offset_s", 0.0)) + shift
         fix = f"--offset {offset:.3f} would line up their starts"

@@ -7,6 +7,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from gazemap.ui.server import serve
@@ -60,6 +61,22 @@ def start(folders: list[Path], token: str = "test-token"):
         threading.Event().wait(0.05)
     base = held["address"].split("/?")[0]
     return base, server, thread
+
+
+def table_on_its_own_clock(project, small, shift_s: float):
+    """``small``'s gaze as a tab-separated table in milliseconds on a clock ``shift_s``
+    ahead of the video's, beside a copy of its video."""
+    from gazemap import open_recording
+
+    native = open_recording(small)
+    g = native.gaze
+    t_ms = (g.timestamps - native.frame_times[0] + shift_s) * 1000
+    folder = project / "table"
+    folder.mkdir()
+    pd.DataFrame({"t": t_ms, "gx": g.xy[:, 0], "gy": g.xy[:, 1], "q": g.confidence}).to_csv(
+        folder / "p01_gaze.tsv", sep="\t", index=False, float_format="%.6f")
+    (folder / "world.mp4").write_bytes((small / "scene.mp4").read_bytes())
+    return native, folder
 
 
 @pytest.fixture()

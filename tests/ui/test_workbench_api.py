@@ -13,6 +13,8 @@ import pytest
 
 from gazemap.mapping import read_result
 
+from .conftest import table_on_its_own_clock
+
 
 def _mapped(client, rid: str) -> dict:
     status, job = client.post(f"/api/recordings/{rid}/run")
@@ -216,3 +218,50 @@ def test_accepted_fixations_change_nothing(workbench):
     assert client.get(f"/api/recordings/{rid}/fixations")[1][0]["correction"]["accepted"]
     assert client.get(f"/api/recordings/{rid}/result")[1]["aoi_metrics"] == before
     assert client.get(f"/api/recordings/{rid}/scanpath/immunohistochemistry.png")[0] == 200
+
+
+def test_a_gaze_table_is_opened_and_its_clock_lined_up(workbench, small):
+    client, project = workbench
+    native, folder = table_on_its_own_clock(project, small, 92.458)
+    spec = {"gaze": "table/p01_gaze.tsv", "video": "table/world.mp4", "camera": "rec/camera.json",
+            "columns": "time=t,x=gx,y=gy,confidence=q", "time_unit": "ms"}
+    status, bad = client.post("/api/recordings", {**spec, "columns": "time=t,x=gx,y=nope"})
+    assert status == 400 and "nope" in bad["error"] and "p01_gaze.tsv" in bad["error"]
+    status, rec = client.post("/api/recordings", spec)
+    assert status == 200 and rec["name"] == "p01_gaze" and rec["generic"]["offset"] == 0.0
+    rid = rec["id"]
+    info = client.get(f"/api/recordings/{rid}/info")[1]
+    assert info["offset"] == 0.0 and info["suggested_offset"] == pytest.approx(-92.458 - (
+        native.gaze.timestamps[0] - native.frame_times[0]), abs=1e-6)
+    assert any("--offset" in p for p in info["problems"])
+    assert client.get(f"/api/recordings/{rid}/gaze?first=10&stop=12")[1] == []  # no gaze on the video's clock
+    assert client.put(f"/api/recordings/{rid}/settings", {"offset": "soon"})[0] == 400
+    # the true offset: the table's gaze is the native gaze on the same frames
+    assert client.put(f"/api/recordings/{rid}/settings", {"offset": -92.458})[0] == 200
+    info = client.get(f"/api/recordings/{rid}/info")[1]
+    assert info["offset"] == -92.458 and info["suggested_offset"] is None and info["problems"] == []
+    gaze = client.get(f"/api/recordings/{rid}/gaze?first=10&stop=12")[1]
+    near = np.abs(native.gaze.timestamps[:, None] - native.frame_times[None, :]).argmin(axis=1)
+    truth = native.gaze.xy[np.isin(near, [10, 11])]
+    assert np.allclose([[g["x"], g["y"]] for g in gaze], truth, atol=1e-5)
+    # one frame later: the samples of frame 10 are now drawn on frame 11
+    later_offset = -92.458 + 1 / native.frame_rate
+    assert client.put(f"/api/recordings/{rid}/settings", {"offset": later_offset})[0] == 200
+    later = client.get(f"/api/recordings/{rid}/gaze?first=11&stop=12")[1]
+    assert np.allclose([[g["x"], g["y"]] for g in later], native.gaze.xy[near == 10], atol=1e-5)
+    # mapped at the offset set; the project and run.json keep it, the occlusion setting stays
+    client.put(f"/api/recordings/{rid}/settings", {"occlusion": "off"})
+    client.put(f"/api/recordings/{rid}/settings", {"offset": -92.458})
+    assert client.post(f"/api/recordings/{rid}/references", {"path": "rec/references/coffee.png"})[0] == 200
+    _mapped(client, rid)
+    run = read_result(project / "outputs" / "p01_gaze").run
+    assert run["generic"]["offset"] == -92.458 and run["generic"]["gaze"] == str(folder / "p01_gaze.tsv")
+    assert run["config"]["occlusion_check"] == "off"
+    assert client.get(f"/api/recordings/{rid}/result")[1]["offset"] == -92.458
+    saved = json.loads((project / "gazemap_project.json").read_text())
+    assert next(r for r in saved["recordings"] if r["id"] == rid)["generic"]["offset"] == -92.458
+    # a recording folder has no offset to set
+    other = client.post("/api/recordings", {"path": "rec"})[1]["id"]
+    status, body = client.put(f"/api/recordings/{other}/settings", {"offset": 1.0})
+    assert status == 400 and "gaze table" in body["error"]
+    assert client.get(f"/api/recordings/{other}/info")[1]["offset"] is None

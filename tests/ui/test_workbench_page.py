@@ -106,3 +106,81 @@ def test_the_whole_workflow_in_the_page(project):
     finally:
         server.should_exit = True
         thread.join(30)
+
+
+_DOT_AT_GAZE = """async () => {
+  const frame = +document.getElementById('frame-img').dataset.frame;
+  const rid = document.querySelector('#recordings li.current').dataset.rid;
+  const gaze = await (await fetch(`/api/recordings/${rid}/gaze?first=${frame}&stop=${frame + 1}`)).json();
+  const ctx = document.getElementById('overlay').getContext('2d');
+  return gaze.map((g) => Array.from(ctx.getImageData(Math.round(g.x), Math.round(g.y), 1, 1).data));
+}"""
+
+
+def test_a_gaze_table_is_lined_up_with_its_video_in_the_page(project, small):
+    from playwright.sync_api import expect, sync_playwright
+
+    from .conftest import table_on_its_own_clock
+
+    browser_path = _chromium()
+    native, _ = table_on_its_own_clock(project, small, 92.458)
+    base, server, thread = start([project], "page-token")
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=browser_path,
+                                         args=["--no-sandbox", "--disable-background-networking"])
+            page = browser.new_page(viewport={"width": 1500, "height": 1100})
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"{base}/?token=page-token")
+            page.wait_for_selector("body[data-ready='1']")
+            page.click("#table-form summary")
+            page.fill("#table-gaze", "table/p01_gaze.tsv")
+            page.fill("#table-video", "table/world.mp4")
+            page.fill("#table-camera", "rec/camera.json")
+            page.fill("#table-columns", "time=t,x=gx,y=gy,confidence=q")
+            page.select_option("#table-unit", "ms")
+            page.click("#table-add")
+            expect(page.locator("#recordings li")).to_have_text(["p01_gaze"])
+            expect(page.locator("#clock-box")).to_be_visible()
+            expect(page.locator("#problems")).to_contain_text("another clock")
+            expect(page.locator("#frame-status")).to_have_text("no reference located; gaze: ")
+            # the suggestion lines up the starts: gaze on the frames, the problem gone
+            suggested = -92.458 - float(native.gaze.timestamps[0] - native.frame_times[0])
+            expect(page.locator("#offset-suggested")).to_contain_text(f"{suggested:.3f} s")
+            page.click("#offset-suggested")
+            expect(page.locator("#offset")).to_have_value(str(round(suggested, 6)))
+            expect(page.locator("#problems")).not_to_contain_text("another clock")
+            expect(page.locator("#frame-status")).to_contain_text("gaze: unmapped")
+            dots = page.evaluate(_DOT_AT_GAZE)
+            assert dots and all(d[3] > 200 and d[0] > 200 and d[1] < 60 for d in dots), dots  # drawn there
+            # nudged by one frame, then typed: the project keeps it over a reload
+            page.click("#offset-frame-on")
+            expect(page.locator("#message")).to_contain_text("gaze clock offset -92.429 s")
+            nudged = float(page.input_value("#offset"))
+            assert nudged == pytest.approx(suggested + 1 / native.frame_rate, abs=5e-6)  # to the microsecond
+            page.fill("#offset", "-92.458")
+            page.click("#offset-set")
+            expect(page.locator("#message")).to_have_text("gaze clock offset -92.458 s")
+            # mapped at it; a later nudge says the mapping shown was made at the other offset
+            page.fill("#add-ref-path", "rec/references/coffee.png")
+            page.click("#add-ref")
+            expect(page.locator("#refs")).to_have_value("coffee")
+            page.click("#run")
+            expect(page.locator("#progress-text")).to_have_attribute("data-state", "done", timeout=120_000)
+            expect(page.locator("#status-counts")).not_to_contain_text("run again")
+            page.click("#offset-ms-on")
+            expect(page.locator("#status-counts")).to_contain_text(
+                "mapped with the gaze clock offset -92.458 s, now -92.448 s: run again")
+            expect(page.locator("#frame-status")).to_contain_text("gaze: unmapped")
+            page.fill("#offset", "-92.458")
+            page.click("#offset-set")
+            expect(page.locator("#status-counts")).not_to_contain_text("run again")
+            page.reload()
+            page.wait_for_selector("body[data-ready='1']")
+            expect(page.locator("#offset")).to_have_value("-92.458")
+            assert errors == []
+            browser.close()
+    finally:
+        server.should_exit = True
+        thread.join(30)

@@ -11,9 +11,14 @@ or the server and opening the folder again finds everything as it was.
                        "references": [{"name": "poster", "kind": "photo", "path": "..."},
                                       ... or one {"name": "keyframe_120", "kind": "keyframe", "frame": 120}],
                        "aois": {"poster": [{"name": "title", "corners": [[x, y] x 4]}]},
-                       "occlusion": "auto", "output": "outputs/p01"}]}
+                       "occlusion": "auto", "output": "outputs/p01"},
+                      {"id": "r2", "name": "p02_gaze", "path": ".../p02_gaze.tsv", "format": "generic",
+                       "generic": {"gaze": "...", "video": "...", "columns": {...}, "offset": -92.458, ...},
+                       ...}]}
 
-AOI corners are reference pixels (undistorted keyframe pixels for a keyframe).
+A gaze table beside a video keeps how it is read (``generic``: the options of
+``gazemap map --gaze ... --video ...``, its clock offset among them).  AOI corners
+are reference pixels (undistorted keyframe pixels for a keyframe).
 """
 
 from __future__ import annotations
@@ -60,9 +65,11 @@ class Project:
                 return rec
         raise KeyError(rid)
 
-    def add_recording(self, path: Path, fmt: str | None) -> dict[str, Any]:
-        """Add the recording at ``path`` (read as format ``fmt``, None: found out) under a name
-        of its own, and save; one added before is returned as it is."""
+    def add_recording(self, path: Path, fmt: str | None,
+                      generic: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Add the recording at ``path`` (read as format ``fmt``, None: found out; or, with
+        ``generic``, the gaze table ``path`` beside a video, read by those options) under a
+        name of its own, and save; one added before is returned as it is."""
         with self.lock:
             for rec in self.data["recordings"]:
                 if rec["path"] == str(path):
@@ -70,12 +77,22 @@ class Project:
             ids = {r["id"] for r in self.data["recordings"]}
             names = {r["name"] for r in self.data["recordings"]}
             rid = next(f"r{k}" for k in range(1, len(ids) + 2) if f"r{k}" not in ids)
-            name = safe_name(path.name) or rid
+            name = safe_name(path.stem if generic else path.name) or rid
             while name in names:
                 name = f"{name}_{rid}"
             rec = {"id": rid, "name": name, "path": str(path), "format": fmt, "references": [],
                    "aois": {}, "occlusion": "auto", "output": f"outputs/{name}"}
+            if generic is not None:
+                rec["generic"] = generic
             self.data["recordings"].append(rec)
+            self.save()
+            return rec
+
+    def update(self, rid: str, **fields: Any) -> dict[str, Any]:
+        """Set ``fields`` of recording ``rid``'s entry, and save."""
+        with self.lock:
+            rec = self.recording(rid)
+            rec.update(fields)
             self.save()
             return rec
 

@@ -55,7 +55,8 @@ def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
 
 def summary(folder: Path) -> dict[str, Any]:
     """Counts per status, what came from the cache, each reference's per-frame status
-    and inliers, and the AOI metrics."""
+    and inliers, the AOI metrics, and the gaze clock offset it was mapped with (a gaze
+    table's; None for a recording folder)."""
     result, analysis = analysis_of(folder)
     run = result.run
     timeline = {name: {"frames": hom["frame"].astype(int).tolist(), "status": hom["status"].tolist(),
@@ -65,6 +66,7 @@ def summary(folder: Path) -> dict[str, Any]:
     return {"status_counts": run.get("status_counts", {}), "references": [r.name for r in result.references],
             "from_cache": run.get("reference_chunks_from_cache", 0), "corrections": run.get("corrections", 0),
             "frames_per_second": run.get("frames_per_second"), "timeline": timeline,
+            "offset": (run.get("generic") or {}).get("offset"),
             "occluded_frames": sorted(set(occluded.astype(int).tolist())),
             "aoi_metrics": _records(analysis.aoi_metrics)}
 

@@ -30,7 +30,8 @@ __all__ = ["create_app", "serve"]
 
 STATIC = Path(__file__).parent / "static"
 COOKIE = "gazemap_token"
-_PAGES = {"/": "index.html", "/app.js": "app.js", "/refpanel.js": "refpanel.js", "/style.css": "style.css"}
+_PAGES = {"/": "index.html", "/app.js": "app.js", "/refpanel.js": "refpanel.js", "/table.js": "table.js",
+          "/style.css": "style.css"}
 
 
 def _error(status: int, message: str) -> JSONResponse:
@@ -107,9 +108,11 @@ def _project_routes(app: FastAPI, bench: Workbench) -> None:
     def browse(path: str = "") -> dict:
         return bench.sandbox.listing(path or None)
 
-    @app.post("/api/recordings", summary="Open a recording folder (any format the readers read)")
+    @app.post("/api/recordings", summary="Open a recording folder (any format the readers read), "
+              "or a gaze table beside a video: {gaze, video, camera, columns, time_unit, coords, "
+              "origin, offset}")
     def add(body: dict = Body(...)) -> dict:
-        return bench.add_recording(str(body.get("path", "")), body.get("format") or None)
+        return bench.add(body)
 
     @app.delete("/api/recordings/{rid}", summary="Take a recording out of the project")
     def remove(rid: str) -> dict:
@@ -153,15 +156,10 @@ def _recording_routes(app: FastAPI, bench: Workbench) -> None:
     def gaze(rid: str, first: int, stop: int) -> list:
         return bench.gaze(rid, first, stop)
 
-    @app.put("/api/recordings/{rid}/settings", summary="Mapping settings: occlusion auto or off")
+    @app.put("/api/recordings/{rid}/settings",
+             summary="Settings: occlusion auto or off; a gaze table's clock offset (s)")
     def settings(rid: str, body: dict = Body(...)) -> dict:
-        occlusion = body.get("occlusion", "auto")
-        if occlusion not in ("auto", "off"):
-            raise GazemapError("occlusion is auto or off")
-        with bench.project.lock:
-            bench.project.recording(rid)["occlusion"] = occlusion
-            bench.project.save()
-        return {"ok": True}
+        return bench.settings(rid, body)
 
     @app.post("/api/recordings/{rid}/run", summary="Map the recording in the background: a job")
     def run(rid: str) -> dict:

@@ -7,8 +7,10 @@ into JSON, images and files.
 from __future__ import annotations
 
 import io
+import math
 import threading
 import zipfile
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, FormatError
-from ..recording import Recording, describe
+from ..recording import Recording, clock_shift, describe
 from .frames import FrameSource
 from .jobs import Job, Jobs, output_summary, progress_of
 from .project import Project, safe_name
@@ -54,7 +56,10 @@ class Workbench:
                 from ..readers import open_recording
 
                 entry = self.project.recording(rid)
-                rec = open_recording(self.sandbox.resolve(entry["path"]), entry.get("format"))
+                if entry.get("generic"):
+                    rec = self._read_table(entry["generic"])
+                else:
+                    rec = open_recording(self.sandbox.resolve(entry["path"]), entry.get("format"))
                 self._open[rid] = (rec, FrameSource(rec, scrub_folder=self.project.folder))
             return self._open[rid]
 
@@ -65,6 +70,14 @@ class Workbench:
         for _, frames in sources:
             frames.close()
 
+    def add(self, body: dict[str, Any]) -> dict[str, Any]:
+        """Add what ``body`` names: a gaze table beside a video where it gives ``gaze`` or
+        ``video`` (:meth:`add_table`), else the recording folder ``path`` (``format``:
+        its reader, None to find it out)."""
+        if body.get("gaze") or body.get("video"):
+            return self.add_table(body)
+        return self.add_recording(str(body.get("path", "")), body.get("format") or None)
+
     def add_recording(self, path: str, fmt: str | None = None) -> dict[str, Any]:
         """Add the recording at ``path`` (inside the opened folders) after reading it once, so
         that an unreadable one is refused with its reason."""
@@ -74,14 +87,73 @@ class Workbench:
         open_recording(folder, fmt)  # refused here, with its reason, if unreadable
         return self.project.add_recording(folder, fmt)
 
+    def add_table(self, spec: dict[str, Any]) -> dict[str, Any]:
+        """Add a gaze table beside a scene video (the command line's ``--gaze ... --video
+        ...``): ``spec`` names ``gaze``, ``video`` and, where there is one, ``camera`` (paths
+        inside the opened folders), and says how to read the table: ``columns``
+        (``time=COL,x=COL,y=COL[,confidence=COL][,frame=COL]``), ``time_unit``, ``coords``,
+        ``origin`` and ``offset`` (s added to its clock).  Read once, so that an
+        unreadable one is refused with its reason; a clock that does not meet the video's
+        is not refused: the page is where it is lined up (:meth:`settings`)."""
+        from ..readers.generic import GenericOptions, parse_columns
+
+        if not spec.get("gaze") or not spec.get("video"):
+            raise ConfigError("a gaze table needs its gaze file and its scene video")
+        paths = {k: str(self.sandbox.resolve(str(spec[k]))) for k in ("gaze", "video", "camera")
+                 if spec.get(k)}
+        columns = spec.get("columns") or "time=timestamp,x=x,y=y"
+        opt = GenericOptions(paths["gaze"], paths["video"], paths.get("camera"),
+                             parse_columns(columns) if isinstance(columns, str) else dict(columns),
+                             str(spec.get("time_unit") or "s"), str(spec.get("coords") or "px"),
+                             str(spec.get("origin") or "top"), _seconds(spec.get("offset", 0.0)))
+        generic = asdict(opt)
+        self._read_table(generic)  # refused here, with its reason, if unreadable
+        return self.project.add_recording(Path(opt.gaze), "generic", generic)
+
+    def _read_table(self, generic: dict[str, Any]) -> Recording:
+        """The gaze table and video that ``generic`` describes, its files looked up inside
+        the opened folders."""
+        from ..readers.generic import GenericOptions, read_generic_options
+
+        paths = {k: str(self.sandbox.resolve(generic[k])) for k in ("gaze", "video", "camera")
+                 if generic.get(k)}
+        return read_generic_options(GenericOptions(**{**generic, **paths}))
+
+    def settings(self, rid: str, body: dict[str, Any]) -> dict[str, Any]:
+        """Set what ``body`` gives of recording ``rid``'s settings: ``occlusion`` (auto or
+        off) and, for a gaze table, ``offset`` (s added to its clock; the table is read
+        again with it, so that the gaze on the frames and the clock's check follow at
+        once).  A mapping made before keeps the offset it was made with (``run.json``)."""
+        entry, fields = self.project.recording(rid), {}
+        if "occlusion" in body:
+            if body["occlusion"] not in ("auto", "off"):
+                raise ConfigError("occlusion is auto or off")
+            fields["occlusion"] = body["occlusion"]
+        if "offset" in body:
+            if not entry.get("generic"):
+                raise ConfigError("the clock offset is for a gaze table beside a video: a recording "
+                                  "folder's reader puts its gaze on the video's clock itself")
+            generic = {**entry["generic"], "offset": _seconds(body["offset"])}
+            rec = self._read_table(generic)
+            frames = self.frames(rid)
+            with self._lock:
+                self._open[rid] = (rec, frames)
+            fields["generic"] = generic
+        return self.project.update(rid, **fields)
+
     def info(self, rid: str) -> dict[str, Any]:
         """What the page shows of recording ``rid``: the summary of ``gazemap info`` with its
-        problems, its size, frame rate and frame times (s from the first frame), and the
-        scrubbing copy's state."""
+        problems, its size, frame rate and frame times (s from the first frame), the
+        scrubbing copy's state and, for a gaze table, its clock offset and the one that
+        would line up the clocks where they do not meet (None where they do)."""
         rec = self.recording(rid)
         summary, problems = describe(rec)
         t0 = float(rec.frame_times[0])
+        shift = clock_shift(rec)
+        offset = float(rec.metadata.get("clock_offset_s", 0.0))
         return {"summary": _plain(summary), "problems": [p.message for p in problems],
+                "offset": offset if rec.metadata.get("format") == "generic" else None,
+                "suggested_offset": None if shift is None else round(offset + shift, 6),
                 "frame_count": rec.frame_count, "frame_rate": rec.frame_rate,
                 "width": rec.camera.width, "height": rec.camera.height, "first_frame_time": t0,
                 "frame_times": [round(float(t) - t0, 6) for t in rec.frame_times],
@@ -208,7 +280,8 @@ class Workbench:
             aois += [whole_image_aoi(r.name, *r.size) for r in loaded if not entry["aois"].get(r.name)]
             result = map_recording(rec, loaded, aois, **kw)
         out = self.project.output(rid)
-        write_result(result, out, protect=[rec.video_path])
+        inputs = [rec.video_path] + [Path(p) for p in (rec.metadata.get("gaze_path"),) if p]
+        write_result(result, out, protect=inputs)
         from ..mapping import read_result
 
         mapped = read_result(out)  # with the corrections made by hand
@@ -248,6 +321,17 @@ def _parquet(df: Any) -> bytes:
     buf = io.BytesIO()
     df.to_parquet(buf, index=False)
     return buf.getvalue()
+
+
+def _seconds(value: Any) -> float:
+    """A clock offset given on the page, in seconds."""
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"the clock offset is a number of seconds, not {value!r}") from None
+    if not math.isfinite(seconds):
+        raise ConfigError(f"the clock offset is a number of seconds, not {value!r}")
+    return seconds
 
 
 def _plain(values: dict[str, Any]) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 // The gazemap workbench page: a thin layer over the JSON endpoints (docs/workbench.md).
 // No build step: plain ES module, canvas drawing, fetch and server-sent events.
 import { RefPanel } from "./refpanel.js";
+import { TablePanel } from "./table.js";
 
 const $ = (id) => document.getElementById(id);
 const STATUS_COLOUR = { mapped: "#2ca02c", occluded: "#ff7f0e", off_reference: "#ffd92f",
@@ -29,7 +30,7 @@ export function say(text, ok = false) {
 
 const state = { project: null, rid: null, info: null, frame: 0, result: null, overlay: null,
   fixations: [], fix: -1, playing: false, job: null };
-let refPanel;
+let refPanel, tablePanel;
 
 function rec() { return state.project.recordings.find((r) => r.id === state.rid); }
 
@@ -53,7 +54,17 @@ async function selectRecording(rid, frame) {
   state.fixations = [];
   state.fix = -1;
   await loadProject();
-  state.info = await api(`/api/recordings/${rid}/info`);
+  await showInfo();
+  $("slider").max = state.info.frame_count - 1;
+  $("frame-no").max = state.info.frame_count - 1;
+  $("occlusion").value = rec().occlusion || "auto";
+  refPanel.setRecording(rid, rec());
+  await loadResult();
+  await seek(frame);
+}
+
+async function showInfo() {
+  state.info = await api(`/api/recordings/${state.rid}/info`);
   const dl = $("info");
   dl.replaceChildren();
   for (const [k, v] of Object.entries(state.info.summary)) {
@@ -64,12 +75,13 @@ async function selectRecording(rid, frame) {
   $("problems").replaceChildren(...state.info.problems.map((p) => {
     const li = document.createElement("li"); li.textContent = p; return li;
   }));
-  $("slider").max = state.info.frame_count - 1;
-  $("frame-no").max = state.info.frame_count - 1;
-  $("occlusion").value = rec().occlusion || "auto";
-  refPanel.setRecording(rid, rec());
-  await loadResult();
-  await seek(frame);
+  tablePanel.show(state.rid, state.info);
+}
+
+// A mapping made with another gaze clock offset than the table's now: its gaze is not
+// drawn, the frame's gaze at the new offset is.
+function stale() {
+  return Boolean(state.result) && state.info.offset !== null && state.result.offset !== state.info.offset;
 }
 
 async function loadResult() {
@@ -98,7 +110,8 @@ function showResult() {
   const total = Object.values(r.status_counts).reduce((a, b) => a + b, 0) || 1;
   $("status-counts").textContent = Object.entries(r.status_counts)
     .map(([k, v]) => `${k.replaceAll("_", " ")} ${(100 * v / total).toFixed(1)}%`).join(", ")
-    + (r.corrections ? `; ${r.corrections} fixation(s) corrected by hand` : "");
+    + (r.corrections ? `; ${r.corrections} fixation(s) corrected by hand` : "")
+    + (stale() ? `; mapped with the gaze clock offset ${r.offset.toFixed(3)} s, now ${state.info.offset.toFixed(3)} s: run again` : "");
   const cols = ["aoi", "reference", "dwell_time", "share_of_time", "visits", "fixation_count",
     "total_fixation_duration", "time_to_first_fixation"];
   const tr = document.createElement("tr");
@@ -151,7 +164,7 @@ async function seek(frame) {
   const img = $("frame-img");
   const loaded = new Promise((resolve) => { img.onload = resolve; img.onerror = resolve; });
   img.src = `/api/recordings/${state.rid}/frames/${frame}.jpg?undistorted=${$("undistort").checked ? 1 : 0}`;
-  const overlay = state.result ? api(`/api/recordings/${state.rid}/overlay/${frame}`).catch(() => null)
+  const overlay = state.result && !stale() ? api(`/api/recordings/${state.rid}/overlay/${frame}`).catch(() => null)
     : api(`/api/recordings/${state.rid}/gaze?first=${frame}&stop=${frame + 1}`)
       .then((g) => ({ references: [], gaze: g.map((s) => ({ ...s, status: "unmapped" })) }));
   state.overlay = await overlay;
@@ -392,6 +405,8 @@ function wire() {
 }
 
 async function start() {
+  tablePanel = new TablePanel({ api, say, opened: (r) => selectRecording(r.id, 0),
+    changed: async () => { await showInfo(); showResult(); await seek(state.frame); } });
   refPanel = new RefPanel({ api, say, correct, reload: async () => { await loadProject(); return rec(); },
     others: () => state.project.recordings.filter((r) => r.id !== state.rid).map((r) => r.id) });
   wire();
