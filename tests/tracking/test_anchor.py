@@ -9,7 +9,7 @@ import pytest
 from gazemap.camera import CameraModel
 from gazemap.geometry import apply
 from gazemap.references import Reference
-from gazemap.tracking import align, anchor
+from gazemap.tracking import align, anchor, snap
 from gazemap.tracking.anchor import AnchorTracker, step_frame
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.homography import Estimate
@@ -85,22 +85,23 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
 
     aligned_at: list[int] = []
     snapped_at: list[int] = []
-    aligned, snapped = anchor.align_in_place, anchor.snap_tracked
+    anchored_at: list[int] = []
 
-    def spy(ctx, prepared_ref, state, gray, **kw):
-        aligned_at.append(next(i for i, f in frames if f is gray))
-        return aligned(ctx, prepared_ref, state, gray, **kw)
+    def spied(name, seen):
+        real = getattr(anchor, name)
 
-    def snap_spy(ctx, prepared_ref, state, gray):
-        snapped_at.append(next(i for i, f in frames if f is gray))
-        return snapped(ctx, prepared_ref, state, gray)
+        def spy(ctx, prepared_ref, state, gray, **kw):
+            seen.append(next(i for i, f in frames if f is gray))
+            return real(ctx, prepared_ref, state, gray, **kw)
+        monkeypatch.setattr(anchor, name, spy)
 
-    monkeypatch.setattr(anchor, "align_in_place", spy)
-    monkeypatch.setattr(anchor, "snap_tracked", snap_spy)
+    spied("align_in_place", aligned_at)
+    spied("snap_tracked", snapped_at)
+    spied("snap_anchor", anchored_at)
     followed = list(tracker.follow_on(prepared, np.linalg.inv(poses[0]), reading()))
     assert [f[0] for f in followed] == list(range(1, 14))
     interval = TrackerConfig().anchor_interval
-    assert aligned_at == [interval, 14]
+    assert anchored_at == [interval] and aligned_at == [14]  # the anchor by the snap, then lost
     assert snapped_at == [i for i in range(1, 14) if i != interval]  # every tracked frame, as in a chunk
     assert read == list(range(15))
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
@@ -110,26 +111,37 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         assert off_ref_px(h, pose, q) < 0.05  # ref px
 
 
-def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch):
+@pytest.mark.parametrize("anchor_snap, snap_holds, by", [(True, True, "snap"), (True, False, "corners"),
+                                                        (False, True, "corners")])
+def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch, anchor_snap, snap_holds,
+                                                                       by):
     """At an anchor frame a reference followed by its tracked points is aligned to itself
-    from the tracked homography (1.5, 1 px off here), its corners and then densely;
-    keypoints are not needed."""
-    ctx, prepared = texture_context()
+    from the tracked homography (1.5, 1 px off here), without keypoints: as a tracked
+    frame is snapped, its points seeded afresh from that (``anchor_snap``); by its
+    corners and then densely where the snap fails (the state as it was before) or
+    ``anchor_snap`` is off."""
+    config = TrackerConfig(anchor_snap=anchor_snap)
+    ctx, prepared = texture_context(config)
     gray = render(noise_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
     monkeypatch.setattr(anchor, "register_in_region", lambda *a: pytest.fail("registered by keypoints"))
     polished: list[int] = []
     polish = align.polish_dense
     monkeypatch.setattr(align, "polish_dense", lambda *a: polished.append(1) or polish(*a))
-    state = RefState(ref_from_undistorted=np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ NUDGE,
-                     since_anchor=TrackerConfig().anchor_interval - 1)
+    dense = snap.snap_dense
+    monkeypatch.setattr(snap, "snap_dense", lambda *a: dense(*a) and snap_holds)
+    start = np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ NUDGE
+    state = RefState(ref_from_undistorted=start.copy(), since_anchor=config.anchor_interval - 1)
     seed_points(ctx, prepared, state, gray)
     state.origin, state.origin_gray = state.raw.copy(), gray
+    seeded = state.raw.copy()
     status, count = _step(ctx, followed_chunk(ctx, gray), prepared, state, gray)
-    assert status == REGISTERED and count >= TrackerConfig().min_tracked
-    assert polished == [1]  # aligned densely too, as a registration is
+    assert status == REGISTERED and count >= config.min_tracked
+    assert polished == ([1] if by == "corners" else [])  # the corners' alignment is polished densely
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     assert off_ref_px(state.ref_from_undistorted, FOLLOWED_FRAME_FROM_REF, q) < 0.05
-    assert state.since_anchor == 0 and state.origin_gray is gray
+    assert off_ref_px(start, FOLLOWED_FRAME_FROM_REF, q) > 2.0  # it was moved there
+    assert state.since_anchor == 0 and state.origin_gray is gray and state.origin is not None
+    assert len(state.raw) != len(seeded) or not np.array_equal(state.raw, seeded)  # seeded afresh
 
 
 @pytest.mark.parametrize("points, min_kept, status", [(16, 12, TRACKED), (16, 24, LOST), (8, 12, LOST)])

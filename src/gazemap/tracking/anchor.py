@@ -58,7 +58,7 @@ from .motion import MotionGate, moving_fast
 from .points import seed_confirmed, track
 from .prepared import PreparedReference, prepare_reference
 from .search import FrameFeatures, register_in_region, search_due, search_reference
-from .snap import snap_tracked
+from .snap import snap_anchor, snap_tracked
 from .state import (
     LOST,
     REGISTERED,
@@ -166,8 +166,8 @@ class AnchorTracker:
             count = track(ctx, s, prev, gray, ref) if len(s.raw) else 0
             s.since_anchor += 1
             weak = count < cfg.min_tracked
-            if ((weak or s.since_anchor >= cfg.anchor_interval)
-                    and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish) and not weak)):
+            anchored = not weak and s.since_anchor >= cfg.anchor_interval and _anchored(ctx, ref, s, gray)
+            if anchored or (weak and align_in_place(ctx, ref, s, gray)):
                 count = len(s.raw)
             elif weak:
                 break
@@ -230,6 +230,15 @@ def _snaps(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState)
     return bool(within_grown(on_ref, ref.reference.size, cfg.snap_gaze_margin)[0])
 
 
+def _anchored(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> bool:
+    """An anchor frame of a reference that tracking holds aligned to the reference: as a
+    tracked frame is snapped (``anchor_snap``), else by its corners (and their polish)."""
+    cfg = ctx.cfg
+    if cfg.anchor_snap and cfg.snap_dense and snap_anchor(ctx, ref, s, gray):
+        return True
+    return align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish))
+
+
 def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,
                 gray: NDArray[np.uint8], tracked: int, weak: bool) -> tuple[Status, int] | None:
     """A followed reference's anchor frame (every ``anchor_interval`` frames, or where its
@@ -238,7 +247,7 @@ def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefS
     alignment, the blocks in view, the points left).  Its status and count, or None where
     nothing holds: it is then lost, and searched for at once."""
     cfg = ctx.cfg
-    if not weak and align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish)):
+    if not weak and _anchored(ctx, ref, s, gray):
         return REGISTERED, len(s.raw)
     est = register_in_region(ctx, ref, s, gray)
     if est:

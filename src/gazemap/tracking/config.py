@@ -213,6 +213,11 @@ class TrackerConfig:
     tracked points put the reference, before the corner snap, which is the fallback where
     the dense alignment fails (:func:`~gazemap.tracking.snap.snap_dense`).  None: the
     mode's default, as for ``polish`` and for the same reasons (:meth:`settled`)."""
+    anchor_snap: bool = True
+    """Align an anchor frame whose reference tracking still holds as a tracked frame is
+    snapped, and seed its points from that (:func:`~gazemap.tracking.snap.snap_anchor`),
+    where ``snap_dense`` is on; by its corners and their dense polish where that fails
+    or is off."""
     snap_dense_iterations: int = 10
     """Most ECC iterations of that alignment (count): it starts within a pixel."""
     dense_iterations: int = 60

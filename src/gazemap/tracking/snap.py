@@ -10,12 +10,12 @@ from numpy.typing import NDArray
 
 from .align import view_pairs
 from .pixels import flattened, match_levels, reduction, ref_coords
-from .points import fit_points, flow_from_reference
+from .points import fit_points, flow_from_reference, seed_confirmed
 from .prepared import PreparedReference
 from .state import Array, Context, RefState
 from .view import Warped, warp_reduced, warp_reference
 
-__all__ = ["snap_tracked", "snap_points", "snap_dense"]
+__all__ = ["snap_tracked", "snap_points", "snap_dense", "snap_anchor"]
 
 
 def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
@@ -89,3 +89,26 @@ def snap_dense(ctx: Context, ref: PreparedReference, s: RefState, view: Warped,
     if est:
         s.ref_from_undistorted = est.h
     return bool(est)
+
+
+def snap_anchor(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> bool:
+    """An anchor frame of a reference that tracking still holds, aligned to the reference
+    as a tracked frame is snapped (:func:`snap_dense`), and its points seeded afresh from
+    that alignment (those the warped reference confirms, :func:`seed_confirmed`), which
+    they are followed from on; False, the state as it was, where the dense alignment
+    fails or fewer than ``min_tracked`` points hold (the anchor is then aligned by its
+    corners).  The tracked frame's start is within a pixel or two, as the snap's is, so
+    the snap's alignment does what the corners' alignment and its dense polish do, at
+    half their cost (docs/decisions.md)."""
+    assert s.ref_from_undistorted is not None
+    before, origin, coasted = s.saved(), s.origin, s.coasted
+    small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    if small is not None and snap_dense(ctx, ref, s, *small):
+        seed_confirmed(ctx, ref, s, gray)
+        if len(s.raw) >= ctx.cfg.min_tracked:
+            s.since_anchor = 0
+            s.origin, s.origin_gray = s.raw.copy(), gray
+            return True
+    s.restore(before)
+    s.origin, s.coasted = origin, coasted
+    return False
