@@ -149,11 +149,12 @@ class Workbench:
         rec = self.recording(rid)
         summary, problems = describe(rec)
         t0 = float(rec.frame_times[0])
-        shift = clock_shift(rec)
-        offset = float(rec.metadata.get("clock_offset_s", 0.0))
+        table = rec.metadata.get("format") == "generic"
+        offset = float(rec.metadata.get("clock_offset_s", 0.0)) if table else None
+        shift = clock_shift(rec) if table else None
         return {"summary": _plain(summary), "problems": [p.message for p in problems],
-                "offset": offset if rec.metadata.get("format") == "generic" else None,
-                "suggested_offset": None if shift is None else round(offset + shift, 6),
+                "offset": offset,
+                "suggested_offset": None if offset is None or shift is None else round(offset + shift, 6),
                 "frame_count": rec.frame_count, "frame_rate": rec.frame_rate,
                 "width": rec.camera.width, "height": rec.camera.height, "first_frame_time": t0,
                 "frame_times": [round(float(t) - t0, 6) for t in rec.frame_times],
