@@ -265,3 +265,19 @@ def test_a_gaze_table_is_opened_and_its_clock_lined_up(workbench, small):
     status, body = client.put(f"/api/recordings/{other}/settings", {"offset": 1.0})
     assert status == 400 and "gaze table" in body["error"]
     assert client.get(f"/api/recordings/{other}/info")[1]["offset"] is None
+
+
+def test_a_gaze_table_aligned_by_its_frame_index_takes_no_offset(workbench, small):
+    client, project = workbench
+    native, folder = table_on_its_own_clock(project, small, 5000.0)
+    table = pd.read_csv(folder / "p01_gaze.tsv", sep="\t")
+    near = np.abs(native.gaze.timestamps[:, None] - native.frame_times[None, :]).argmin(axis=1)
+    table.assign(world=near).to_csv(folder / "indexed.tsv", sep="\t", index=False)
+    status, rec = client.post("/api/recordings", {"gaze": "table/indexed.tsv", "video": "table/world.mp4",
+                                                  "columns": "time=t,x=gx,y=gy,frame=world", "time_unit": "ms"})
+    assert status == 200
+    info = client.get(f"/api/recordings/{rec['id']}/info")[1]
+    assert info["offset"] is None and info["suggested_offset"] is None
+    assert not any("another clock" in p for p in info["problems"])  # the frame index lines it up
+    status, body = client.put(f"/api/recordings/{rec['id']}/settings", {"offset": 1.0})
+    assert status == 400 and "frame index" in body["error"]

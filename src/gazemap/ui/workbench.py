@@ -133,6 +133,9 @@ class Workbench:
             if not entry.get("generic"):
                 raise ConfigError("the clock offset is for a gaze table beside a video: a recording "
                                   "folder's reader puts its gaze on the video's clock itself")
+            if not _own_clock({"format": "generic", "generic": entry["generic"]}):
+                raise ConfigError("this gaze table is put on the video's clock by its frame index "
+                                  "(columns frame=...): an offset does not apply")
             generic = {**entry["generic"], "offset": _seconds(body["offset"])}
             rec = self._read_table(generic)
             frames = self.frames(rid)
@@ -144,14 +147,14 @@ class Workbench:
     def info(self, rid: str) -> dict[str, Any]:
         """What the page shows of recording ``rid``: the summary of ``gazemap info`` with its
         problems, its size, frame rate and frame times (s from the first frame), the
-        scrubbing copy's state and, for a gaze table, its clock offset and the one that
-        would line up the clocks where they do not meet (None where they do)."""
+        scrubbing copy's state and, for a gaze table on a clock of its own, its clock offset
+        and the one that would line up the clocks where they do not meet (None where they
+        do; both None for a recording folder or a table aligned by its frame index)."""
         rec = self.recording(rid)
         summary, problems = describe(rec)
         t0 = float(rec.frame_times[0])
-        table = rec.metadata.get("format") == "generic"
-        offset = float(rec.metadata.get("clock_offset_s", 0.0)) if table else None
-        shift = clock_shift(rec) if table else None
+        offset = float(rec.metadata.get("clock_offset_s", 0.0)) if _own_clock(rec.metadata) else None
+        shift = clock_shift(rec) if offset is not None else None
         return {"summary": _plain(summary), "problems": [p.message for p in problems],
                 "offset": offset,
                 "suggested_offset": None if offset is None or shift is None else round(offset + shift, 6),
@@ -322,6 +325,13 @@ def _parquet(df: Any) -> bytes:
     buf = io.BytesIO()
     df.to_parquet(buf, index=False)
     return buf.getvalue()
+
+
+def _own_clock(metadata: dict[str, Any]) -> bool:
+    """Whether a recording is a gaze table on a clock of its own, which an offset puts on
+    the video's: not a recording folder, nor a table aligned by its frame index."""
+    generic = metadata.get("generic") if metadata.get("format") == "generic" else None
+    return isinstance(generic, dict) and "frame" not in generic.get("columns", {})
 
 
 def _seconds(value: Any) -> float:
