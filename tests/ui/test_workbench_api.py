@@ -273,8 +273,9 @@ def test_a_gaze_table_aligned_by_its_frame_index_takes_no_offset(workbench, smal
     table = pd.read_csv(folder / "p01_gaze.tsv", sep="\t")
     near = np.abs(native.gaze.timestamps[:, None] - native.frame_times[None, :]).argmin(axis=1)
     table.assign(world=near).to_csv(folder / "indexed.tsv", sep="\t", index=False)
-    status, rec = client.post("/api/recordings", {"gaze": "table/indexed.tsv", "video": "table/world.mp4",
-                                                  "columns": "time=t,x=gx,y=gy,frame=world", "time_unit": "ms"})
+    spec = {"gaze": "table/indexed.tsv", "video": "table/world.mp4",
+            "columns": "time=t,x=gx,y=gy,frame=world", "time_unit": "ms"}
+    status, rec = client.post("/api/recordings", spec)
     assert status == 200
     info = client.get(f"/api/recordings/{rec['id']}/info")[1]
     assert info["offset"] is None and info["suggested_offset"] is None
