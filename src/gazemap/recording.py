@@ -229,6 +229,13 @@ def clock_shift(rec: Recording) -> float | None:
     frame, where the gaze clock does not meet the video's (under :data:`CLOCK_MEET` of
     the samples within the video, and an overlap under that share of it); None where
     it does."""
+    gap = _clock_gap(rec)
+    return None if gap is None else gap[1]
+
+
+def _clock_gap(rec: Recording) -> tuple[float, float] | None:
+    """Where the gaze clock does not meet the video's: the share of samples within the
+    video and :func:`clock_shift`; None where it meets."""
     t = rec.gaze.timestamps
     if len(t) == 0:
         return None
@@ -237,17 +244,17 @@ def clock_shift(rec: Recording) -> float | None:
     overlap = max(0.0, min(t[-1], ft[-1] + step) - max(t[0], ft[0]))
     if within >= CLOCK_MEET or overlap >= CLOCK_MEET * rec.duration:
         return None
-    return float(ft[0] - t[0])
+    return within, float(ft[0] - t[0])
 
 
 def _clock_problems(rec: Recording) -> list[Problem]:
     """A gaze clock that does not meet the video's, with the offset that would line up
     their starts."""
-    shift = clock_shift(rec)
-    if shift is None:
+    gap = _clock_gap(rec)
+    if gap is None:
         return []
-    t, ft, step = rec.gaze.timestamps, rec.frame_times, rec.frame_interval
-    within = float(np.mean((t >= ft[0] - step) & (t <= ft[-1] + step)))
+    within, shift = gap
+    t, ft = rec.gaze.timestamps, rec.frame_times
     if rec.metadata.get("format") == "generic":
         offset = float(rec.metadata.get("clock_offset_s", 0.0)) + shift
         fix = f"--offset {offset:.3f} would line up their starts"

@@ -227,6 +227,8 @@ def test_a_gaze_table_is_opened_and_its_clock_lined_up(workbench, small):
             "columns": "time=t,x=gx,y=gy,confidence=q", "time_unit": "ms"}
     status, bad = client.post("/api/recordings", {**spec, "columns": "time=t,x=gx,y=nope"})
     assert status == 400 and "nope" in bad["error"] and "p01_gaze.tsv" in bad["error"]
+    for outside in ({"gaze": "../p01_gaze.tsv"}, {"video": "../world.mp4"}, {"camera": "/etc/hostname"}):
+        assert client.post("/api/recordings", {**spec, **outside})[0] == 403, outside
     status, rec = client.post("/api/recordings", spec)
     assert status == 200 and rec["name"] == "p01_gaze" and rec["generic"]["offset"] == 0.0
     rid = rec["id"]

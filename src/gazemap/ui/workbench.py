@@ -99,25 +99,28 @@ class Workbench:
 
         if not spec.get("gaze") or not spec.get("video"):
             raise ConfigError("a gaze table needs its gaze file and its scene video")
-        paths = {k: str(self.sandbox.resolve(str(spec[k]))) for k in ("gaze", "video", "camera")
-                 if spec.get(k)}
         columns = spec.get("columns") or "time=timestamp,x=x,y=y"
-        opt = GenericOptions(paths["gaze"], paths["video"], paths.get("camera"),
+        opt = GenericOptions(str(spec["gaze"]), str(spec["video"]), spec.get("camera") or None,
                              parse_columns(columns) if isinstance(columns, str) else dict(columns),
                              str(spec.get("time_unit") or "s"), str(spec.get("coords") or "px"),
                              str(spec.get("origin") or "top"), _seconds(spec.get("offset", 0.0)))
-        generic = asdict(opt)
+        generic = self._inside(asdict(opt))
         self._read_table(generic)  # refused here, with its reason, if unreadable
-        return self.project.add_recording(Path(opt.gaze), "generic", generic)
+        return self.project.add_recording(Path(generic["gaze"]), "generic", generic)
+
+    def _inside(self, generic: dict[str, Any]) -> dict[str, Any]:
+        """Gaze table options ``generic`` with their files looked up inside the opened
+        folders (absolute paths)."""
+        paths = {k: str(self.sandbox.resolve(str(generic[k]))) for k in ("gaze", "video", "camera")
+                 if generic.get(k)}
+        return {**generic, **paths}
 
     def _read_table(self, generic: dict[str, Any]) -> Recording:
-        """The gaze table and video that ``generic`` describes, its files looked up inside
-        the opened folders."""
+        """The gaze table and video that ``generic`` describes (:meth:`_inside` the opened
+        folders)."""
         from ..readers.generic import GenericOptions, read_generic_options
 
-        paths = {k: str(self.sandbox.resolve(generic[k])) for k in ("gaze", "video", "camera")
-                 if generic.get(k)}
-        return read_generic_options(GenericOptions(**{**generic, **paths}))
+        return read_generic_options(GenericOptions(**self._inside(generic)))
 
     def settings(self, rid: str, body: dict[str, Any]) -> dict[str, Any]:
         """Set what ``body`` gives of recording ``rid``'s settings: ``occlusion`` (auto or
@@ -133,7 +136,7 @@ class Workbench:
             if not entry.get("generic"):
                 raise ConfigError("the clock offset is for a gaze table beside a video: a recording "
                                   "folder's reader puts its gaze on the video's clock itself")
-            if not _own_clock({"format": "generic", "generic": entry["generic"]}):
+            if not _own_clock(entry["generic"]):
                 raise ConfigError("this gaze table is put on the video's clock by its frame index "
                                   "(columns frame=...): an offset does not apply")
             generic = {**entry["generic"], "offset": _seconds(body["offset"])}
@@ -153,7 +156,8 @@ class Workbench:
         rec = self.recording(rid)
         summary, problems = describe(rec)
         t0 = float(rec.frame_times[0])
-        offset = float(rec.metadata.get("clock_offset_s", 0.0)) if _own_clock(rec.metadata) else None
+        own = _own_clock(rec.metadata.get("generic") if rec.metadata.get("format") == "generic" else None)
+        offset = float(rec.metadata.get("clock_offset_s", 0.0)) if own else None
         shift = clock_shift(rec) if offset is not None else None
         return {"summary": _plain(summary), "problems": [p.message for p in problems],
                 "offset": offset,
@@ -327,10 +331,10 @@ def _parquet(df: Any) -> bytes:
     return buf.getvalue()
 
 
-def _own_clock(metadata: dict[str, Any]) -> bool:
-    """Whether a recording is a gaze table on a clock of its own, which an offset puts on
-    the video's: not a recording folder, nor a table aligned by its frame index."""
-    generic = metadata.get("generic") if metadata.get("format") == "generic" else None
+def _own_clock(generic: dict[str, Any] | None) -> bool:
+    """Whether the gaze table read by options ``generic`` (None: a recording folder) is on
+    a clock of its own, which an offset puts on the video's: not where it is aligned by
+    its frame index."""
     return isinstance(generic, dict) and "frame" not in generic.get("columns", {})
 
 
