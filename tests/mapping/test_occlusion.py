@@ -45,6 +45,25 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
     assert s[1] == pytest.approx(1.0, abs=1e-4)
 
 
+@pytest.mark.parametrize("inner_trusted, score", [(2.0, 0.306), (0.8, 0.827)])
+def test_picture_seen_through_a_gap_in_something_in_front_is_seen(inner_trusted, score):
+    """Something flat in front covers 100 x 100 px around the gaze point but for a gap of
+    28 x 28 px around it (the picture between a person's head and shoulder).  The whole
+    patch correlates by 0.31, below the 0.35 threshold, and no straight outline splits
+    it; the inner patch correlates by 0.83, enough to count alone: seen.  Taking the
+    lower of the two (``inner_trusted`` above 1) calls it hidden."""
+    ref, gray, ref_from_frame = _scene()
+    gap = gray[336:364, 586:614].copy()
+    gray[300:400, 550:650] = 170
+    gray[336:364, 586:614] = gap
+    camera = CameraModel.ideal(1280, 720)
+    config = OcclusionConfig(inner_trusted=inner_trusted)
+    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
+                     camera.undistorted_camera_matrix(), np.array([[600.0, 350.0]]), config)
+    assert s[0] == pytest.approx(score, abs=0.01)
+    assert (s[0] >= config.threshold) == (inner_trusted <= 1)
+
+
 @pytest.mark.parametrize("inner_share, inner_shift_px, hidden", [(0.0, 0.0, 0), (0.5, 0.0, 15),
                                                                (0.5, 3.2, 0)])
 def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inner_share, inner_shift_px,
@@ -66,9 +85,11 @@ def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inne
 def test_gaze_beside_the_outline_of_something_in_front_is_put_on_its_side():
     """A smooth grey occluder (a person's coat) covers the picture right of x = 602.  Gaze
     points 2 to 6 px inside it lie in patches that mostly show the picture, and correlate
-    with it by 0.58-0.69, above the 0.35 threshold: without the split, all three count as
-    visible.  Split along the outline, they are put on the occluder's side (0), and the one
-    2 px outside on the picture's side (1); points further away keep their correlation."""
+    with it by 0.58-0.69, above the 0.35 threshold: without the split (and the inner patch
+    taken alone where it matches), all three count as visible.  Split along the outline,
+    they are put on the occluder's side (0); the one 2 px outside, whose patch straddles
+    the outline too, is seen by its inner patch (0.86), and points further away keep
+    their correlation."""
     ref, gray, ref_from_frame = _scene()
     rows = np.arange(720, dtype=np.float64)[:, None] * np.ones((1, 1280))
     gray[:, 602:] = (120 + 0.2 * (rows[:, 602:] - 350)).astype(np.uint8)
@@ -76,11 +97,11 @@ def test_gaze_beside_the_outline_of_something_in_front_is_put_on_its_side():
     gaze = np.array([[596.0, 350.0], [600.0, 350.0], [604.0, 350.0], [606.0, 350.0], [608.0, 350.0],
                      [500.0, 300.0]])
     args = (gray, ReferencePyramid(ref), ref_from_frame, camera, camera.undistorted_camera_matrix(), gaze)
-    whole = patch_scores(*args, OcclusionConfig(edge_below=-1.0))
+    whole = patch_scores(*args, OcclusionConfig(edge_below=-1.0, inner_trusted=2.0))
     split = patch_scores(*args, OcclusionConfig())
     assert whole[:5] == pytest.approx([0.861, 0.781, 0.685, 0.648, 0.584], abs=0.01)
-    assert split[1:5].tolist() == [1.0, 0.0, 0.0, 0.0]
-    assert split[0] == pytest.approx(whole[0]) and split[5] == pytest.approx(1.0, abs=1e-4)
+    assert split[2:5].tolist() == [0.0, 0.0, 0.0]
+    assert split[:2] == pytest.approx([0.951, 0.859], abs=0.01) and split[5] == pytest.approx(1.0, abs=1e-4)
 
 
 def test_edge_sides_needs_the_picture_to_follow_the_reference_on_its_side():

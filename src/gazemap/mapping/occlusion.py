@@ -53,6 +53,11 @@ class OcclusionConfig:
     """A second, smaller patch of this share of the radius must correlate too; the lower
     of the two scores counts, so a person covering the gaze point while the larger patch
     still shows the picture beside them is caught (share; 0 = larger patch only)."""
+    inner_trusted: float = 0.8
+    """Where the smaller patch scores this or more, its score counts alone: the picture
+    seen around the gaze point is not hidden by something in front further off, in the
+    larger patch only, where no straight outline splits it (a gap between a person's
+    head and shoulder; NCC, above 1 = always the lower of the two)."""
     inner_shift_px: float = 3.2
     """Where the inner patch correlates below the threshold, its frame patch is also taken
     this far off the reference's in each direction (3 x 3 offsets) and the best counts: a
@@ -126,7 +131,7 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
 
     The lower of the scores of a patch of ``radius_px`` and one of ``inner_share`` of it
     (the latter, where below the threshold, the best over frame patches ``inner_shift_px``
-    off).
+    off), or the latter alone where it reaches ``inner_trusted``.
     Where that is below ``edge_below`` and an outline of something in front splits the
     patch around the gaze point, 1 if the gaze point is on the picture's side, else 0.
     With ``motion`` (the view's motion between frames, raw px, a vector), scores below the
@@ -179,7 +184,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
             # level follows the scale of the samples scored together
             shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
             inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear, levels)
-        score = np.minimum(score, inner)
+        score = np.where(inner >= config.inner_trusted, inner, np.minimum(score, inner))
     if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
         return score
     if config.edge_radius_px > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
