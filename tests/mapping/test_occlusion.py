@@ -45,23 +45,28 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
     assert s[1] == pytest.approx(1.0, abs=1e-4)
 
 
-@pytest.mark.parametrize("inner_trusted, score", [(2.0, 0.306), (0.8, 0.827)])
-def test_picture_seen_through_a_gap_in_something_in_front_is_seen(inner_trusted, score):
-    """Something flat in front covers 100 x 100 px around the gaze point but for a gap of
-    28 x 28 px around it (the picture between a person's head and shoulder).  The whole
-    patch correlates by 0.31, below the 0.35 threshold, and no straight outline splits
-    it; the inner patch correlates by 0.83, enough to count alone: seen.  Taking the
-    lower of the two (``inner_trusted`` above 1) calls it hidden."""
+@pytest.mark.parametrize("gap, inner_trusted, least_share, score", [
+    (28, 2.0, 0.0, 0.306), (28, 0.8, 0.0, 0.827), (20, 0.8, 0.0, 0.269), (20, 0.8, 0.25, 1.0),
+    (12, 0.8, 0.25, 0.130)])
+def test_picture_seen_through_a_gap_in_something_in_front_is_seen(gap, inner_trusted, least_share, score):
+    """Something flat in front covers 100 x 100 px around the gaze point but for a square
+    gap around it (the picture between a person's head and shoulder).  With a gap of 28
+    px the whole patch correlates by 0.31, below the 0.35 threshold, and no straight
+    outline splits it; the inner patch correlates by 0.83, enough to count alone: seen
+    (taking the lower of the two, ``inner_trusted`` above 1, calls it hidden).  With a gap
+    of 20 px the inner patch holds some of the thing in front too (0.27); the least patch
+    (8 px to each side) shows only the picture (1.0).  A gap of 12 px is too narrow for
+    any of them: hidden."""
     ref, gray, ref_from_frame = _scene()
-    gap = gray[336:364, 586:614].copy()
+    h = gap // 2
+    seen = gray[350 - h:350 + h, 600 - h:600 + h].copy()
     gray[300:400, 550:650] = 170
-    gray[336:364, 586:614] = gap
+    gray[350 - h:350 + h, 600 - h:600 + h] = seen
     camera = CameraModel.ideal(1280, 720)
-    config = OcclusionConfig(inner_trusted=inner_trusted)
+    config = OcclusionConfig(inner_trusted=inner_trusted, least_share=least_share)
     s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
                      camera.undistorted_camera_matrix(), np.array([[600.0, 350.0]]), config)
     assert s[0] == pytest.approx(score, abs=0.01)
-    assert (s[0] >= config.threshold) == (inner_trusted <= 1)
 
 
 @pytest.mark.parametrize("inner_share, inner_shift_px, hidden", [(0.0, 0.0, 0), (0.5, 0.0, 15),

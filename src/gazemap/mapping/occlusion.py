@@ -63,6 +63,11 @@ class OcclusionConfig:
     this far off the reference's in each direction (3 x 3 offsets) and the best counts: a
     slightly misregistered picture matches at one of them, something in front at none
     (px@1280; 0 = no offsets)."""
+    least_share: float = 0.25
+    """Where both patches call the gaze point hidden, a third of this share of the radius
+    is tried, and counts alone where it scores ``inner_trusted`` or more: something in
+    front a few pixels off (share; 0 = none).  Smaller, it correlates by chance: at 0.18
+    a person's coat passed on one crowd clip."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -131,7 +136,8 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
 
     The lower of the scores of a patch of ``radius_px`` and one of ``inner_share`` of it
     (the latter, where below the threshold, the best over frame patches ``inner_shift_px``
-    off), or the latter alone where it reaches ``inner_trusted``.
+    off), or the latter alone where it reaches ``inner_trusted``; where that is below the
+    threshold, one of ``least_share`` of it where it reaches ``inner_trusted``.
     Where that is below ``edge_below`` and an outline of something in front splits the
     patch around the gaze point, 1 if the gaze point is on the picture's side, else 0.
     With ``motion`` (the view's motion between frames, raw px, a vector), scores below the
@@ -185,6 +191,10 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
             shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
             inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear, levels)
         score = np.where(inner >= config.inner_trusted, inner, np.minimum(score, inner))
+        if config.least_share > 0 and (low := np.nonzero(score < config.threshold)[0]).size:
+            least = _scores_at(*args, gaze_raw[low], config.least_share * r, config, smear=smear,
+                               levels=levels)
+            score[low] = np.where(least >= config.inner_trusted, least, score[low])
     if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
         return score
     if config.edge_radius_px > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
