@@ -111,7 +111,14 @@ class Job:
     def run(self, f0: int, f1: int) -> Section:
         """Per-frame results of frames ``f0..f1-1``, and how many chunks (every reference)
         and chunk-reference pairs came from the cache.  Chunks not in the cache are
-        computed by ``workers`` threads, each decoding its own runs of consecutive chunks."""
+        computed by ``workers`` threads, each decoding its own runs of consecutive chunks.
+        BLAS runs one thread throughout: its idle threads wait for work spinning, and
+        took a core from the registration and the decoder (docs/decisions.md)."""
+        with threadpool_limits(1, user_api="blas"):
+            return self._run(f0, f1)
+
+    def _run(self, f0: int, f1: int) -> Section:
+        """:meth:`run` within the limits it sets."""
         size = self.cfg.tracker.chunk_frames
         names = [r.reference.name for r in self.prepared]
         first, last = f0 // size, (f1 - 1) // size
@@ -157,8 +164,9 @@ class Job:
         todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
         missing = sum(d is None for data in chunks.values() for d in data.values())
         self._done, self._total = 0, sum(b - a for a, b in map(self._span, todo))
-        for run in _runs(todo, 1):
-            self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
+        with threadpool_limits(1, user_api="blas"):
+            for run in _runs(todo, 1):
+                self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
         return missing
 
     def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
