@@ -66,8 +66,8 @@ class OcclusionConfig:
     least_share: float = 0.25
     """Where both patches call the gaze point hidden, a third of this share of the radius
     is tried, and counts alone where it scores ``inner_trusted`` or more: something in
-    front a few pixels off (share; 0 = none).  Smaller, it correlates by chance: at 0.18
-    a person's coat passed on one crowd clip."""
+    front a few pixels off (share; 0 = none).  Smaller, it would match a person's coat by
+    chance (docs/decisions.md)."""
     grid: int = 15
     """Samples per patch side (count)."""
     threshold: float = 0.35
@@ -191,10 +191,9 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
             shifts = tuple((a, b) for a in (-d, 0.0, d) for b in (-d, 0.0, d))
             inner[low] = _scores_at(*args, gaze_raw[low], r_in, config, shifts, smear, levels)
         score = np.where(inner >= config.inner_trusted, inner, np.minimum(score, inner))
-        if config.least_share > 0 and (low := np.nonzero(score < config.threshold)[0]).size:
-            least = _scores_at(*args, gaze_raw[low], config.least_share * r, config, smear=smear,
-                               levels=levels)
-            score[low] = np.where(least >= config.inner_trusted, least, score[low])
+    if config.least_share > 0 and (low := np.nonzero(score < config.threshold)[0]).size:
+        least = _scores_at(*args, gaze_raw[low], config.least_share * r, config, smear=smear, levels=levels)
+        score[low] = np.where(least >= config.inner_trusted, least, score[low])
     if smear is not None:  # a smoothed picture beside a smooth coat splits too easily
         return score
     if config.edge_radius_px > 0 and (doubt := np.nonzero(score < config.edge_below)[0]).size:
