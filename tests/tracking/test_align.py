@@ -118,7 +118,8 @@ def test_a_smeared_picture_filling_the_view_is_aligned_on_a_bounded_view(monkeyp
     reduced alike, and no full-size view made; it lands within a fifth of a frame pixel."""
     seen: list[int] = []
     ecc = align._ecc
-    monkeypatch.setattr(align, "_ecc", lambda warped, *a: seen.append(warped.size) or ecc(warped, *a))
+    monkeypatch.setattr(align, "_ecc",
+                        lambda ctx, warped, *a: seen.append(warped.size) or ecc(ctx, warped, *a))
     monkeypatch.setattr(align, "warp_reference", lambda *a: pytest.fail("a full-size view was made"))
     ctx, prepared = texture_context()
     frame_from_ref = slanted(1.2)
@@ -133,3 +134,33 @@ def test_a_smeared_picture_filling_the_view_is_aligned_on_a_bounded_view(monkeyp
     assert seen and max(seen) <= ctx.cfg.dense_max_px
     q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 400.0], [100.0, 400.0]])
     assert off_ref_px(state.ref_from_undistorted, frame_from_ref, q) * 1.2 < 0.2  # frame px
+
+
+@pytest.mark.parametrize("covered, gives_up", [(False, False), (True, True)])
+def test_a_dense_polish_is_given_up_early_only_where_it_cannot_hold(monkeypatch, covered, gives_up):
+    """A registration's dense polish from 1.5, 1 px off: where the picture is seen, the
+    probe's 15 iterations correlate far above 0.7 and the alignment is run in full, its
+    homography exactly the one without the probe.  Where something flat covers all but a
+    strip of the picture, the probe correlates below 0.7: the polish fails after those
+    15 iterations instead of running 60 and failing ``blur_min_correlation``."""
+    frame_from_ref = slanted(0.8)
+    gray = render(noise_texture(512), frame_from_ref, (1280, 720))
+    if covered:
+        gray[150:560, 300:640] = 128
+    start = np.linalg.inv(frame_from_ref) @ NUDGE
+    runs: dict[int, list[int]] = {15: [], 1000: []}
+    opencv = align._opencv_ecc
+    outcome = {}
+    for probe_iterations in (15, 1000):
+        monkeypatch.setattr(align, "_opencv_ecc",
+                            lambda *a, n=probe_iterations: runs[n].append(a[-1]) or opencv(*a))
+        ctx, prepared = texture_context(TrackerConfig(dense_probe_iterations=probe_iterations))
+        state = RefState(ref_from_undistorted=start.copy())
+        held = align.refine_reduced(ctx, prepared, state, gray)
+        outcome[probe_iterations] = held, state.ref_from_undistorted
+    assert outcome[1000][0] == (not covered)
+    assert outcome[15][0] == (not gives_up)
+    np.testing.assert_array_equal(outcome[15][1], outcome[1000][1])
+    # the reduced view's alignment (60 iterations at most), then 3 at full working size
+    assert runs[1000] == [60, 3]
+    assert runs[15] == ([15] if gives_up else [15, 60, 3])

@@ -145,18 +145,19 @@ def refine_reduced(ctx: Context, ref: PreparedReference, s: RefState, gray: NDAr
             return False
         view = view._replace(image=image, inside=inside)
     pairs = view_pairs(ctx, view, small_from_crop, match_levels(view.image, view.crop, view.inside > 0),
-                       view.crop)
+                       view.crop, probe=blur is None)
     return pairs is not None and adopt(ctx, ref, s, *pairs)
 
 
 def view_pairs(ctx: Context, view: Warped, small_from_crop: Array | None,
                warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
-               iterations: int | None = None, inverse: bool = False) -> tuple[Array, Array] | None:
+               iterations: int | None = None, inverse: bool = False,
+               probe: bool = False) -> tuple[Array, Array] | None:
     """:func:`ecc_pairs` on a view made by :func:`~gazemap.tracking.view.warp_reduced`
     (``warped`` and ``crop``: its images as the caller prefiltered them; ``small_from_crop``:
     its reduction, None for none), the correspondences (raw frame pixels, reference
     pixels) carried back to the frame's pixels."""
-    pairs = ecc_pairs(ctx, warped, crop, view.inside, view.mx, view.my, 0, 0, iterations, inverse=inverse)
+    pairs = ecc_pairs(ctx, warped, crop, view.inside, view.mx, view.my, 0, 0, iterations, inverse, probe)
     if pairs is None:
         return None
     frame_xy = pairs[0] if small_from_crop is None else apply(np.linalg.inv(small_from_crop), pairs[0])
@@ -166,13 +167,14 @@ def view_pairs(ctx: Context, view: Warped, small_from_crop: Array | None,
 def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
               crop: NDArray[np.uint8] | NDArray[np.float32], inside: NDArray[np.uint8],
               mx: NDArray[np.float32], my: NDArray[np.float32], x0: int, y0: int,
-              iterations: int | None = None, inverse: bool = False) -> tuple[Array, Array] | None:
+              iterations: int | None = None, inverse: bool = False,
+              probe: bool = False) -> tuple[Array, Array] | None:
     """ECC's alignment of the warped reference to the frame crop as correspondences
     (raw frame pixels, reference pixels) on a grid of it (``dense_grid`` a side); None where it fails
     or correlates below ``blur_min_correlation``.  ``inverse``: by ECC's inverse
-    compositional form (:func:`_ecc`)."""
+    compositional form, ``probe``: given up early where it is far from holding (:func:`_ecc`)."""
     most = ctx.cfg.dense_iterations if iterations is None else iterations
-    found = coarse_to_fine(ctx, warped, crop, inside, most, inverse)
+    found = coarse_to_fine(ctx, warped, crop, inside, most, inverse, probe)
     if found is None or found[0] < ctx.cfg.blur_min_correlation:
         return None
     hh, ww = inside.shape
@@ -188,16 +190,34 @@ def ecc_pairs(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
     return frame_xy, np.column_stack([mx[cy, cx], my[cy, cx]])
 
 
-def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8] | NDArray[np.float32],
-         mask: NDArray[np.uint8], warp: Array, iterations: int, inverse: bool) -> tuple[float, Array] | None:
+def _ecc(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
+         crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8], warp: Array,
+         iterations: int, inverse: bool, probe: bool = False) -> tuple[float, Array] | None:
     """One ECC alignment (homography) from ``warp``: its coefficient and the warp, None
     where it fails.  ``inverse``: by the inverse compositional form
     (:func:`~gazemap.tracking.ecc.ecc_homography`: a third of the cost, for the tracked
     frames, which start within a pixel or two of the answer), else by OpenCV's forward
     additive one (registrations and smeared frames, which start farther off, where the
-    template's gradients alone steer worse than the image's: docs/decisions.md)."""
+    template's gradients alone steer worse than the image's: docs/decisions.md).  With
+    ``probe`` (an alignment that starts within a few pixels: a registration's polish, not
+    a smeared frame's, whose start may lie far off on a soft picture), given up after
+    ``dense_probe_iterations`` below ``dense_probe_correlation``, and otherwise run
+    again from the start, so that what holds is as without the probe."""
     if inverse:
         return ecc_homography(warped, crop, mask, warp, iterations)
+    first = ctx.cfg.dense_probe_iterations
+    if probe and iterations > first:
+        found = _opencv_ecc(warped, crop, mask, warp, first)
+        if found is None or found[0] < ctx.cfg.dense_probe_correlation:
+            return None
+    return _opencv_ecc(warped, crop, mask, warp, iterations)
+
+
+def _opencv_ecc(warped: NDArray[np.uint8] | NDArray[np.float32],
+                crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8], warp: Array,
+                iterations: int) -> tuple[float, Array] | None:
+    """OpenCV's ECC alignment (homography) from ``warp`` for at most ``iterations``; None
+    where it fails."""
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, 1e-5)
     try:
         cc, found = cv2.findTransformECC(warped, crop, warp.astype(np.float32), cv2.MOTION_HOMOGRAPHY,
@@ -209,24 +229,25 @@ def _ecc(warped: NDArray[np.uint8] | NDArray[np.float32], crop: NDArray[np.uint8
 
 def coarse_to_fine(ctx: Context, warped: NDArray[np.uint8] | NDArray[np.float32],
                    crop: NDArray[np.uint8] | NDArray[np.float32], mask: NDArray[np.uint8],
-                   iterations: int, inverse: bool = False) -> tuple[float, Array] | None:
+                   iterations: int, inverse: bool = False, probe: bool = False) -> tuple[float, Array] | None:
     """ECC's homography from ``warped`` to ``crop`` (same size, ``mask`` on ``warped``)
     and its coefficient; None where it fails.  Images of more than twice
     ``dense_coarse_px`` pixels are aligned first on their reduction to that many, then
     by at most ``dense_fine_iterations`` at full size from there: each iteration costs
     in proportion to the pixels, and one that starts within a pixel of the answer
-    needs few.  ``inverse``: by ECC's inverse compositional form (:func:`_ecc`)."""
+    needs few.  ``inverse``: by ECC's inverse compositional form, ``probe``: given up
+    early where it is far from holding (:func:`_ecc`)."""
     scale = work_scale(mask.shape, ctx.cfg.dense_coarse_px)
     if scale > 0.5 ** 0.5:
-        return _ecc(warped, crop, mask, np.eye(3), iterations, inverse)
+        return _ecc(ctx, warped, crop, mask, np.eye(3), iterations, inverse, probe)
     (w_small, c_small), small = reduced((warped, crop), mask, scale)
     assert small is not None
     s_mask, small_from_crop = small
-    coarse = _ecc(w_small, c_small, s_mask, np.eye(3), iterations, inverse)
+    coarse = _ecc(ctx, w_small, c_small, s_mask, np.eye(3), iterations, inverse, probe)
     if coarse is None:
         return None
     start = np.linalg.inv(small_from_crop) @ coarse[1] @ small_from_crop
-    return _ecc(warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations, inverse)
+    return _ecc(ctx, warped, crop, mask, start / start[2, 2], ctx.cfg.dense_fine_iterations, inverse)
 
 
 def polish_dense(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
