@@ -250,10 +250,11 @@ class TrackerConfig:
     to count: a registration polished after its corners, a smeared frame in backfill, or
     where corners slide along edges (ECC's coefficient, -1..1)."""
     dense_probe_iterations: int = 15
-    """An alignment by OpenCV's ECC allowed more iterations than this is first run for this
-    many (count), and given up where its correlation is then below
-    ``dense_probe_correlation``: where something in front or a wrong start keeps it from
-    the answer, it would run all its iterations only to fail ``blur_min_correlation``."""
+    """A dense alignment that starts near the answer (a registration's polish, the dense
+    fallback where corners slide; not a smeared frame's) allowed more iterations than this
+    is first run for this many (count), and given up where its correlation is then below
+    ``dense_probe_correlation``: where something in front keeps it from the answer, it
+    would run all its iterations only to fail ``blur_min_correlation``."""
     dense_probe_correlation: float = 0.7
     """See ``dense_probe_iterations`` (ECC's coefficient, -1..1)."""
     min_crop_px: int = 24
