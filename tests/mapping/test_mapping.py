@@ -422,6 +422,31 @@ def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_pat
     pd.testing.assert_frame_equal(one.gaze, again.gaze)
 
 
+def test_a_job_of_one_run_holds_blas_to_one_thread_and_leaves_opencv_its_own(small):
+    """One thread computing every chunk: BLAS runs one thread throughout (its idle
+    threads spin, taking a core from the job), as many as before after; OpenCV keeps its
+    own threads, which share out a lone chunk's filters."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    rec, refs = open_recording(small), _refs(small)
+    blas: set[int] = set()
+    opencv: set[int] = set()
+
+    def progress(done: int, total: int) -> None:
+        blas.update(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        opencv.add(cv2.getNumThreads())
+
+    default = cv2.getNumThreads()
+    cv2.setNumThreads(3)
+    try:
+        with threadpool_limits(2, user_api="blas"):
+            map_recording(rec, refs, config=_chunked(1), progress=progress)
+            after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+    finally:
+        cv2.setNumThreads(default)
+    assert blas == {1} and after == {2} and opencv == {3}
+
+
 def test_jobs_that_overlap_hold_opencv_to_one_thread_together():
     """The last job out puts back OpenCV's thread count from before the first came in,
     also when it ends with an error."""
