@@ -160,9 +160,12 @@ def test_a_gaze_table_is_lined_up_with_its_video_in_the_page(project, small):
         expect(page.locator("#message")).to_contain_text("gaze clock offset -92.429 s")
         nudged = float(page.input_value("#offset"))
         assert nudged == pytest.approx(suggested + 1 / native.frame_rate, abs=5e-6)  # to the microsecond
+        puts: list[str] = []
+        page.on("request", lambda r: r.method == "PUT" and "/settings" in r.url and puts.append(r.url))
         page.fill("#offset", "-92.458")
-        page.click("#offset-set")
+        page.click("#offset-set")  # the box's change fires first: the offset is sent once
         expect(page.locator("#message")).to_have_text("gaze clock offset -92.458 s")
+        assert len(puts) == 1, puts
         # mapped at it; a later nudge says the mapping shown was made at the other offset
         page.fill("#add-ref-path", "rec/references/coffee.png")
         page.click("#add-ref")

@@ -8,6 +8,7 @@ export class TablePanel {
   constructor(host) {
     this.host = host; // { api, say, opened(rec), changed() }
     this.rid = null; this.info = null;
+    this.pending = null; // the offset being sent, so that the box's change and its button send it once
     this.wire();
   }
 
@@ -49,10 +50,12 @@ export class TablePanel {
   async set(offset) {
     if (!Number.isFinite(offset)) return this.host.say("the offset is a number of seconds");
     offset = Math.round(offset * 1e6) / 1e6;
+    if (offset === (this.pending ?? this.info?.offset)) return;
+    this.pending = offset;
     try {
       await this.host.api(`/api/recordings/${this.rid}/settings`, { method: "PUT", json: { offset } });
       await this.host.changed();
       this.host.say(`gaze clock offset ${offset.toFixed(3)} s`, true);
-    } catch (e) { this.host.say(e.message); }
+    } catch (e) { this.host.say(e.message); } finally { this.pending = null; }
   }
 }
