@@ -389,16 +389,20 @@ def _chunked(workers: int):
 def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_path):
     """90 frames in chunks of 20, computed by three threads, each decoding its own runs
     of chunks: the same results as one thread computing them in order; all are cached.
-    Progress counts each frame once as it is done, whichever thread did it.  OpenCV runs
-    one thread of its own meanwhile, and as many as before after."""
+    Progress counts each frame once as it is done, whichever thread did it.  OpenCV and
+    BLAS run one thread of their own meanwhile, OpenCV as many as before after."""
     rec, refs = open_recording(small), _refs(small)
     one = map_recording(rec, refs, config=_chunked(1))
+    from threadpoolctl import threadpool_info
+
     calls: list[tuple[int, int, str]] = []
     opencv: set[int] = set()
+    blas: set[int] = set()
 
     def progress(done: int, total: int) -> None:
         calls.append((done, total, threading.current_thread().name))
         opencv.add(cv2.getNumThreads())
+        blas.update(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
     default = cv2.getNumThreads()
     cv2.setNumThreads(3)  # not 1, whatever the machine
@@ -409,7 +413,7 @@ def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_pat
     finally:
         cv2.setNumThreads(default)
     assert many.run["workers"] == 3 and len({t for *_, t in calls if t.startswith("gazemap")}) >= 2
-    assert opencv == {1} and after == before
+    assert opencv == {1} and after == before and blas <= {1}
     assert [(d, t) for d, t, _ in calls] == [(d, 90) for d in range(1, 91)]
     pd.testing.assert_frame_equal(one.gaze, many.gaze)
     for r in refs:

@@ -113,7 +113,8 @@ class Job:
         and chunk-reference pairs came from the cache.  Chunks not in the cache are
         computed by ``workers`` threads, each decoding its own runs of consecutive chunks.
         BLAS runs one thread throughout: its idle threads wait for work spinning, and
-        took a core from the registration and the decoder (docs/decisions.md)."""
+        took a core from the registration and the decoder (the whole-frame ORB match is a
+        matrix product, :func:`~gazemap.tracking.features.two_nearest`; docs/decisions.md)."""
         with threadpool_limits(1, user_api="blas"):
             return self._run(f0, f1)
 
@@ -171,12 +172,11 @@ class Job:
 
     def _in_threads(self, runs: list[list[int]], chunks: dict[int, dict[str, Any]]) -> None:
         """Compute ``runs`` in a pool of threads (OpenCV and the decoder release Python's
-        lock); the first error stops the others at their next frame and is raised.  BLAS,
-        OpenCV and each thread's decoder run one thread meanwhile: the threads are the
-        parallelism, and the libraries' own threads waiting for work took the cores from
-        them (BLAS: the whole-frame ORB match is a matrix product,
-        :func:`~gazemap.tracking.features.two_nearest`)."""
-        with threadpool_limits(1, user_api="blas"), opencv_threads(1), \
+        lock); the first error stops the others at their next frame and is raised.  OpenCV
+        and each thread's decoder run one thread meanwhile, as BLAS does throughout
+        (:meth:`run`): the threads are the parallelism, and the libraries' own threads
+        waiting for work took the cores from them."""
+        with opencv_threads(1), \
                 ThreadPoolExecutor(min(self.workers, len(runs)), thread_name_prefix="gazemap") as pool:
             futures = [pool.submit(self._compute_run, run, chunks, 1) for run in runs]
             try:

@@ -99,11 +99,12 @@ class Workbench:
 
         if not spec.get("gaze") or not spec.get("video"):
             raise ConfigError("a gaze table needs its gaze file and its scene video")
-        columns = spec.get("columns") or "time=timestamp,x=x,y=y"
-        opt = GenericOptions(str(spec["gaze"]), str(spec["video"]), spec.get("camera") or None,
-                             parse_columns(columns) if isinstance(columns, str) else dict(columns),
-                             str(spec.get("time_unit") or "s"), str(spec.get("coords") or "px"),
-                             str(spec.get("origin") or "top"), _seconds(spec.get("offset", 0.0)))
+        given: dict[str, Any] = {k: str(spec[k]) for k in ("camera", "time_unit", "coords", "origin")
+                                 if spec.get(k)}  # the rest as GenericOptions has them
+        if columns := spec.get("columns"):
+            given["columns"] = parse_columns(columns) if isinstance(columns, str) else dict(columns)
+        opt = GenericOptions(str(spec["gaze"]), str(spec["video"]), offset=_seconds(spec.get("offset", 0.0)),
+                             **given)
         generic = self._inside(asdict(opt))
         self._read_table(generic)  # refused here, with its reason, if unreadable
         return self.project.add_recording(Path(generic["gaze"]), "generic", generic)
