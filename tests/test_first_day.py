@@ -216,7 +216,7 @@ def test_a_screen_playing_a_video_is_noted_as_changing_content(screen, tmp_path,
     printed = capsys.readouterr()
     assert "occluded 0.0%" in printed.out and "AOI 'monitor'" not in printed.err
     assert (pd.read_csv(out / "gaze.csv")["status"] == "mapped").all()
-    assert json.loads((out / "run.json").read_text())["chunks_from_cache"] == 1  # not computed again
+    assert json.loads((out / "run.json").read_text())["chunks_from_cache"] == 2  # both halves not computed again
 
 
 def test_a_dynamic_aoi_is_never_occluded(screen, tmp_path):
@@ -232,7 +232,7 @@ def test_a_dynamic_aoi_is_never_occluded(screen, tmp_path):
     dyn = map_recording(rec, [monitor], [AOI("picture", "monitor", screen_aoi, dynamic=True)],
                         cache_dir=cache)
     hidden = auto.gaze["status"] == "occluded"
-    assert hidden.sum() > 10 and dyn.run["chunks_from_cache"] == 1
+    assert hidden.sum() > 10 and dyn.run["chunks_from_cache"] == 2
     inside = AOI.inside(AOI("p", "monitor", screen_aoi).coords(auto.gaze[["ref_x", "ref_y"]].to_numpy()))
     assert (dyn.gaze.loc[inside, "status"] != "occluded").all()
     np.testing.assert_array_equal(dyn.gaze.loc[~inside, "status"], auto.gaze.loc[~inside, "status"])

@@ -157,7 +157,7 @@ def test_cache_makes_a_second_run_reuse_results(small, tmp_path):
     aoi = AOI("left half", refs[0].name, [[0, 0], [refs[0].size[0] / 2, 0],
                                            [refs[0].size[0] / 2, refs[0].size[1]], [0, refs[0].size[1]]])
     second = map_recording(rec, refs, [aoi], cache_dir=tmp_path)
-    assert first.run["chunks_from_cache"] == 0 and second.run["chunks_from_cache"] == 1
+    assert first.run["chunks_from_cache"] == 0 and second.run["chunks_from_cache"] == 2  # its two halves
     for r in refs:
         pd.testing.assert_frame_equal(first.homographies[r.name], second.homographies[r.name])
     assert set(second.gaze["aoi"].fillna("")) <= {"", "left half"}
@@ -169,7 +169,7 @@ def test_a_reference_maps_alike_alone_or_with_others_and_is_cached_on_its_own(sm
     first = refs[0].name
     alone = map_recording(rec, refs[:1], cache_dir=tmp_path)
     together = map_recording(rec, refs, cache_dir=tmp_path)
-    assert together.run["chunks_from_cache"] == 0 and together.run["reference_chunks_from_cache"] == 1
+    assert together.run["chunks_from_cache"] == 0 and together.run["reference_chunks_from_cache"] == 2
     pd.testing.assert_frame_equal(alone.homographies[first], together.homographies[first])
     fresh = map_recording(rec, refs)
     for r in refs:
@@ -384,6 +384,34 @@ def _chunked(workers: int):
     from gazemap.tracking.config import TrackerConfig
 
     return MapConfig(tracker=TrackerConfig(chunk_frames=20), workers=workers)
+
+
+def test_a_short_recording_is_shared_by_two_threads(small):
+    """A recording shorter than two chunks is split into two halves where they are at
+    least ``chunk_least_frames`` long, whatever the threads (so results do not depend on
+    them): the 90 frames of ``small`` in two chunks of 45, each computed by its own
+    thread."""
+    from gazemap.mapping.config import MapConfig
+    from gazemap.mapping.jobs import Job
+    from gazemap.tracking.config import TrackerConfig
+
+    cfg = TrackerConfig()  # chunks of 150 frames, halves of at least 20
+    sizes = [cfg.chunk_size(n) for n in (1000, 300, 299, 144, 58, 40, 39, 38, 10)]
+    assert sizes == [150, 150, 150, 72, 29, 20, 20, 150, 150]
+    rec = open_recording(small)
+    runs: list[tuple[list[int], str]] = []
+    compute = Job._compute_run
+
+    def logged(self, run, chunks, *args):
+        runs.append((run, threading.current_thread().name))
+        return compute(self, run, chunks, *args)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Job, "_compute_run", logged)
+        result = map_recording(rec, _refs(small), config=MapConfig(workers=2))
+    assert rec.frame_count == 90 and sorted(r for r, _ in runs) == [[0], [1]]
+    assert len({name for _, name in runs}) == 2 and all(n.startswith("gazemap") for _, n in runs)
+    assert (result.gaze["status"] == "mapped").mean() > 0.8
 
 
 def test_chunks_computed_by_several_threads_give_the_same_results(small, tmp_path):

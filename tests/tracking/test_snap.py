@@ -130,3 +130,30 @@ def test_tracked_frames_are_snapped_unless_turned_off(monkeypatch, snapping, den
     status, _ = step_frame(ctx, followed_chunk(ctx, gray), prepared, state, gray, gray,
                            FrameFeatures(ctx, gray, None))
     assert status == TRACKED and snapped == calls
+
+
+def test_a_dense_snap_failing_frame_after_frame_rests_between_tries(monkeypatch):
+    """Where the dense alignment fails ``dense_patience`` (3) frames in a row (a view
+    with depth, someone who stays in front), the next ``dense_rest_frames`` (3) go to the
+    corner snap straight away; then it is tried again, and where it holds it is tried on
+    every frame as before."""
+    ctx, prepared = texture_context(TrackerConfig(snap_dense=True, dense_patience=3, dense_rest_frames=3))
+    gray = render(noise_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
+    holds = [False] * 10 + [True] * 3  # the dense alignment fails on frames 0-9, holds after
+    tried: list[str] = []
+    frame = [0]
+
+    def dense(*_):
+        tried.append("dense")
+        return holds[frame[0]]
+
+    monkeypatch.setattr(snap, "snap_dense", dense)
+    monkeypatch.setattr(snap, "snap_points", lambda *a: tried.append("corners"))
+    state = RefState(ref_from_undistorted=np.linalg.inv(FOLLOWED_FRAME_FROM_REF))
+    per_frame = []
+    for frame[0] in range(len(holds)):
+        tried.clear()
+        snap.snap_tracked(ctx, prepared, state, gray)
+        per_frame.append("+".join(tried))
+    fail, rest, ok = "dense+corners", "corners", "dense"
+    assert per_frame == [fail, fail, fail, rest, rest, rest, fail, rest, rest, rest, ok, ok, ok]

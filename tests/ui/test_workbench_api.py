@@ -120,7 +120,7 @@ def test_references_aois_run_and_results(workbench):
     aoi2 = {"name": "left", "corners": [[0, 0], [300, 0], [300, 400], [0, 400]]}
     client.put(f"/api/recordings/{rid}/aois/coffee", {"aois": [aoi2]})
     second = _mapped(client, rid)
-    assert "2 registration chunk(s) from the cache" in second["message"]
+    assert "4 registration chunk(s) from the cache" in second["message"]
     names = {m["aoi"] for m in client.get(f"/api/recordings/{rid}/result")[1]["aoi_metrics"]}
     assert names == {"left", "slide"}
 

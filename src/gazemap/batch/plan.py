@@ -124,8 +124,8 @@ def _recording_tasks(study: Study, plan: RecordingPlan, out: Path) -> tuple[list
         raise ConfigError(f"reference names must differ: {', '.join(names)}")
     f0, f1 = section or (0, rec.frame_count)
     numbers = list(chunk_numbers(rec.frame_count, config, section))
-    per_task = max(1, round(study.task_frames / config.tracker.chunk_frames))
-    size = config.tracker.chunk_frames
+    size = config.tracker.chunk_size(rec.frame_count)
+    per_task = max(1, round(study.task_frames / size))
     common = {"version": __version__, "recording": recording_digest(rec),
               "settings": digest(keyed_settings(config))}
     tasks, reg_keys = [], []

@@ -83,7 +83,7 @@ def map_recording(
 def chunk_numbers(frame_count: int, config: MapConfig, frames: tuple[int, int] | None = None) -> range:
     """The numbers of the work chunks that frames ``frames`` (first, stop) lie in."""
     f0, f1 = frames if frames is not None else (0, frame_count)
-    size = config.tracker.chunk_frames
+    size = config.tracker.chunk_size(frame_count)
     return range(f0 // size, (f1 - 1) // size + 1)
 
 

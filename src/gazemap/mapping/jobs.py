@@ -1,7 +1,7 @@
 """Registration of a recording's work chunks: threads that each decode their own runs of
 chunks, the cache the chunks are kept in, and OpenCV's threads held meanwhile.
 
-The work is split into chunks of ``TrackerConfig.chunk_frames`` frames; each chunk
+The work is split into chunks of ``TrackerConfig.chunk_size`` frames; each chunk
 starts with a fresh search (an anchor frame), so chunks are independent units that a
 cache or a cluster can hold or run on their own; a :class:`Job` computes those missing
 from the cache in a pool of threads and joins the chunks afterwards.
@@ -120,7 +120,7 @@ class Job:
 
     def _run(self, f0: int, f1: int) -> Section:
         """:meth:`run` within the limits it sets."""
-        size = self.cfg.tracker.chunk_frames
+        size = self.cfg.tracker.chunk_size(self.rec.frame_count)
         names = [r.reference.name for r in self.prepared]
         first, last = f0 // size, (f1 - 1) // size
         c_start, c_stop = self._span(first)[0], self._span(last)[1]
@@ -213,7 +213,7 @@ class Job:
 
     def _span(self, c: int) -> tuple[int, int]:
         """First and stop frame of chunk ``c``."""
-        size = self.cfg.tracker.chunk_frames
+        size = self.cfg.tracker.chunk_size(self.rec.frame_count)
         return c * size, min((c + 1) * size, self.rec.frame_count)
 
     def _report(self, frames: int) -> None:

@@ -218,6 +218,14 @@ class TrackerConfig:
     snapped, and seed its points from that (:func:`~gazemap.tracking.snap.snap_anchor`),
     where ``snap_dense`` is on; by its corners and their dense polish where that fails
     or is off."""
+    dense_patience: int = 3
+    """Dense snaps failed in a row (count) after which a reference's next
+    ``dense_rest_frames`` tracked frames are snapped by their points alone: where the
+    picture is not flat (a view with depth, through a window) or something stays in
+    front of it, the dense alignment fails frame after frame, each time at the cost of a
+    snap."""
+    dense_rest_frames: int = 3
+    """See ``dense_patience`` (count)."""
     snap_dense_iterations: int = 10
     """Most ECC iterations of that alignment (count): it starts within a pixel."""
     dense_iterations: int = 60
@@ -304,6 +312,12 @@ class TrackerConfig:
     units are what the job's threads share out: 150 (5 s at 30 frames/s) lets two cores
     share a 10-s clip; the fresh searches and the look ahead cost less than the second
     core gives, on long recordings too."""
+    chunk_least_frames: int = 20
+    """A recording of fewer than two ``chunk_frames`` is split into two chunks of half
+    its length where those are at least this long (frames): so that two threads share a
+    short recording too, where a chunk's fresh search costs less than the second core
+    gives.  Chunk sizes depend on the recording's length, never on the threads, so that
+    results do not either (:meth:`chunk_size`)."""
     chunk_lookahead: int = 15
     """Frames past a chunk's end searched for references lost at its end, to follow them
     back into the chunk when found (frames)."""
@@ -321,6 +335,13 @@ class TrackerConfig:
             raise ConfigError("whole_passes must be >= 0 and whole_min_score in (0, 1)")
         if not 0 < self.ratio < 1:
             raise ConfigError("ratio must lie in (0, 1)")
+
+    def chunk_size(self, frame_count: int) -> int:
+        """Frames per chunk of a recording of ``frame_count`` frames: ``chunk_frames``, or
+        half the recording, rounded up, where that is shorter and at least
+        ``chunk_least_frames`` (frames)."""
+        half = -(-frame_count // 2)
+        return half if self.chunk_least_frames <= half < self.chunk_frames else self.chunk_frames
 
     def settled(self, keyframe: bool) -> TrackerConfig:
         """These settings with those left to the mode (None) set: the dense alignments

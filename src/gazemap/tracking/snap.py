@@ -23,14 +23,24 @@ def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArra
     (:func:`snap_dense`, with ``snap_dense``, on a view of at most ``dense_max_px``
     pixels), else by its tracked points (:func:`snap_points`, on the full view); both
     from the reference warped in by the tracked homography, which a failed dense
-    alignment leaves as it was."""
+    alignment leaves as it was.  After ``dense_patience`` failed dense alignments in a
+    row, the next ``dense_rest_frames`` frames go to the points straight away."""
     assert s.ref_from_undistorted is not None
-    if ctx.cfg.snap_dense:
-        small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, ctx.cfg.dense_max_px)
+    cfg = ctx.cfg
+    view: Warped | None
+    if cfg.snap_dense and s.dense_rest > 0:
+        s.dense_rest -= 1
+        view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
+    elif cfg.snap_dense:
+        small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, cfg.dense_max_px)
         if small is None:
             return
         if snap_dense(ctx, ref, s, *small):
+            s.dense_misses = 0
             return
+        s.dense_misses += 1
+        if s.dense_misses >= cfg.dense_patience:
+            s.dense_rest = cfg.dense_rest_frames
         view = small[0] if small[1] is None else warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     else:
         view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)

@@ -100,6 +100,10 @@ class RefState:
     """``ref_from_undistorted`` where it was last followed, when that was lost."""
     motion_at_loss: float = 0.0
     """:attr:`MotionGate.total` then."""
+    dense_misses: int = 0
+    """Tracked frames in a row whose dense snap failed."""
+    dense_rest: int = 0
+    """Tracked frames still to be snapped by their points alone (``dense_patience``)."""
     predicted: Array | None = None
     """This frame's ``ref_from_undistorted`` from its tracked points, before any registration."""
 
