@@ -216,7 +216,7 @@ def test_a_screen_playing_a_video_is_noted_as_changing_content(screen, tmp_path,
     printed = capsys.readouterr()
     assert "occluded 0.0%" in printed.out and "AOI 'monitor'" not in printed.err
     assert (pd.read_csv(out / "gaze.csv")["status"] == "mapped").all()
-    assert json.loads((out / "run.json").read_text())["chunks_from_cache"] == 2  # both halves not computed again
+    assert json.loads((out / "run.json").read_text())["chunks_from_cache"] == 2  # both halves cached
 
 
 def test_a_dynamic_aoi_is_never_occluded(screen, tmp_path):

@@ -111,16 +111,18 @@ def test_follow_on_follows_a_moving_reference_until_it_is_gone(monkeypatch):
         assert off_ref_px(h, pose, q) < 0.05  # ref px
 
 
-@pytest.mark.parametrize("anchor_snap, snap_holds, by", [(True, True, "snap"), (True, False, "corners"),
-                                                        (False, True, "corners")])
+@pytest.mark.parametrize("anchor_snap, snap_holds, misses, by", [
+    (True, True, 0, "snap"), (True, False, 0, "corners"), (False, True, 0, "corners"),
+    (True, True, 3, "corners alone")])
 def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypatch, anchor_snap, snap_holds,
-                                                                       by):
+                                                                       misses, by):
     """At an anchor frame a reference followed by its tracked points is aligned to itself
     from the tracked homography (1.5, 1 px off here), without keypoints: as a tracked
     frame is snapped, its points seeded afresh from that (``anchor_snap``); by its
     corners and then densely where the snap fails (the state as it was before) or
-    ``anchor_snap`` is off."""
-    config = TrackerConfig(anchor_snap=anchor_snap)
+    ``anchor_snap`` is off; by its corners alone, no dense alignment tried, while its
+    tracked frames' dense snap has failed ``dense_patience`` (3) times in a row."""
+    config = TrackerConfig(anchor_snap=anchor_snap, dense_patience=3)
     ctx, prepared = texture_context(config)
     gray = render(noise_texture(512), FOLLOWED_FRAME_FROM_REF, (1280, 720))
     monkeypatch.setattr(anchor, "register_in_region", lambda *a: pytest.fail("registered by keypoints"))
@@ -128,15 +130,18 @@ def test_anchor_frame_is_aligned_without_keypoints_while_tracking_holds(monkeypa
     polish = align.polish_dense
     monkeypatch.setattr(align, "polish_dense", lambda *a: polished.append(1) or polish(*a))
     dense = snap.snap_dense
-    monkeypatch.setattr(snap, "snap_dense", lambda *a: dense(*a) and snap_holds)
+    tried: list[int] = []
+    monkeypatch.setattr(snap, "snap_dense", lambda *a: tried.append(1) or (dense(*a) and snap_holds))
     start = np.linalg.inv(FOLLOWED_FRAME_FROM_REF) @ NUDGE
-    state = RefState(ref_from_undistorted=start.copy(), since_anchor=config.anchor_interval - 1)
+    state = RefState(ref_from_undistorted=start.copy(), since_anchor=config.anchor_interval - 1,
+                     dense_misses=misses)
     seed_points(ctx, prepared, state, gray)
     state.origin, state.origin_gray = state.raw.copy(), gray
     seeded = state.raw.copy()
     status, count = _step(ctx, followed_chunk(ctx, gray), prepared, state, gray)
     assert status == REGISTERED and count >= config.min_tracked
     assert polished == ([1] if by == "corners" else [])  # the corners' alignment is polished densely
+    assert tried == ([] if by == "corners alone" or not anchor_snap else [1])
     q = np.array([[256.0, 256.0], [100.0, 400.0]])
     assert off_ref_px(state.ref_from_undistorted, FOLLOWED_FRAME_FROM_REF, q) < 0.05
     assert off_ref_px(start, FOLLOWED_FRAME_FROM_REF, q) > 2.0  # it was moved there

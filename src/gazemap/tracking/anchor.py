@@ -232,11 +232,14 @@ def _snaps(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState)
 
 def _anchored(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> bool:
     """An anchor frame of a reference that tracking holds aligned to the reference: as a
-    tracked frame is snapped (``anchor_snap``), else by its corners (and their polish)."""
+    tracked frame is snapped (``anchor_snap``), else by its corners (and their polish);
+    by its corners alone while its tracked frames' dense snap keeps failing
+    (``dense_patience``): the dense alignments would fail here too."""
     cfg = ctx.cfg
-    if cfg.anchor_snap and cfg.snap_dense and snap_anchor(ctx, ref, s, gray):
+    dense = s.dense_misses < cfg.dense_patience
+    if dense and cfg.anchor_snap and cfg.snap_dense and snap_anchor(ctx, ref, s, gray):
         return True
-    return align_in_place(ctx, ref, s, gray, polish=bool(cfg.polish))
+    return align_in_place(ctx, ref, s, gray, polish=dense and bool(cfg.polish))
 
 
 def anchor_step(ctx: Context, chunk: ChunkState, ref: PreparedReference, s: RefState,
