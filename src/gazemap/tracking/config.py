@@ -218,7 +218,7 @@ class TrackerConfig:
     snapped, and seed its points from that (:func:`~gazemap.tracking.snap.snap_anchor`),
     where ``snap_dense`` is on; by its corners and their dense polish where that fails
     or is off."""
-    dense_patience: int = 3
+    dense_patience: int = 10
     """Dense snaps failed in a row (count) after which a reference's next
     ``dense_rest_frames`` tracked frames are snapped by their points alone: where the
     picture is not flat (a view with depth, through a window) or something stays in
