@@ -8,7 +8,8 @@ synthetic ones scored against the truth, the real ones by how far the two agree.
 
 A clip is ``scene:lens`` (``fisheye``, ``pinhole``, ``neon`` 1600x1200, ``invisible``
 1088x1080, each at its own size), ``scene:WxH`` (the thesis's fisheye scaled to that
-size) or ``real:NAME`` (a recording in ../shared/data mapped onto a reference photo cut
+size), either followed by ``:one`` (mapped with the one reference the gaze rests on
+most, the peer too), or ``real:NAME`` (a recording in ../shared/data mapped onto a reference photo cut
 from one of its frames, as ``bench_real.py`` cuts it).  Each synthetic clip is rendered
 once into ``--out`` and reused.  gazemap maps with every reference of the scene and no
 cache, in a fresh process of its own; the naive peer (``bench/naive.py``) likewise.
@@ -28,6 +29,7 @@ from datetime import date
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -49,8 +51,9 @@ from gazemap.mapping import map_recording, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
 from naive import naive_map
-rec_dir, method, out, cut = Path({rec!r}), {method!r}, Path({out!r}), {cut!r}
+rec_dir, method, out, cut, only = Path({rec!r}), {method!r}, Path({out!r}), {cut!r}, {only!r}
 refs = [load_reference(p) for p in ([cut] if cut else sorted((rec_dir / "references").glob("*.png")))]
+refs = [r for r in refs if not only or r.name == only]
 t = time.perf_counter()
 rec = open_recording(rec_dir)
 result = map_recording(rec, refs) if method == "gazemap" else naive_map(rec, refs)
@@ -70,7 +73,7 @@ else:
 
 
 def _render(out: Path, clip: str, seconds: float, seed: int) -> Path:
-    scene, how = clip.split(":")
+    scene, how = clip.split(":")[:2]
     path = out / f"{scene}_{how}_{seed}"
     if not (path / "truth" / "gaze.csv").is_file():
         if "x" in how:
@@ -82,10 +85,16 @@ def _render(out: Path, clip: str, seconds: float, seed: int) -> Path:
     return path
 
 
-def _run(rec: Path, method: str, cut: Path | None = None) -> dict:
+def _most_gazed(rec: Path) -> str:
+    """The reference the truth's gaze rests on most."""
+    aoi = pd.read_csv(rec / "truth" / "gaze.csv", keep_default_na=False)["aoi"].astype(str)
+    return str(aoi[aoi != ""].value_counts().index[0])
+
+
+def _run(rec: Path, method: str, cut: Path | None = None, only: str = "") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         code = _JOB.format(bench=str(Path(__file__).parent), rec=str(rec), method=method,
-                           out=str(Path(tmp) / "o"), cut=str(cut) if cut else "")
+                           out=str(Path(tmp) / "o"), cut=str(cut) if cut else "", only=only)
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(f"{method} on {rec}: {done.stderr.strip().splitlines()[-1]}")
@@ -141,8 +150,10 @@ def main() -> None:
                 continue
             rec = _render(args.out, clip, args.seconds, args.seed)
             size = json.loads((rec / "camera.json").read_text())
-            g = _run(rec, "gazemap")
-            n = None if args.no_naive else _run(rec, "naive")
+            only = _most_gazed(rec) if clip.endswith(":one") else ""
+            g = _run(rec, "gazemap", only=only)
+            n = None if args.no_naive else _run(rec, "naive", only=only)
+            clip = f"{clip} ({only})" if only else clip
             print(_row(clip, f"{size['width']}x{size['height']}", g, n, (_acc(g), _acc(n) if n else "—")),
                   flush=True)
 

@@ -279,6 +279,10 @@ def test_scores_drift_overall_and_per_reference(tmp_path):
     assert s["f1"] == 1.0 and s["located"] == 1.0
     assert s["drift_ratio"] == pytest.approx(12.0 / 2.0)  # first fifth all a, last fifth b's 12 px
     assert s["drift_per_reference"] == pytest.approx(np.median([1.0, 2.0]))  # a: 1, b: 12 / 6
+    # "a" mapped alone: gaze on b is gaze on none of those mapped
+    alone = score_mapping(tmp_path, gaze.assign(aoi=np.where(aoi == "a", "a", None)), {"a": per_ref["a"]},
+                          {"a": 100})
+    assert alone["f1"] == 1.0 and alone["tp"] == n and alone["fn"] == 0 and alone["median_err_pct"] == 2.0
 
 
 def test_the_closeup_scene_fills_the_view_leaves_it_in_part_and_is_passed_in_front_of(render):

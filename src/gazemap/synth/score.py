@@ -50,13 +50,15 @@ def score_mapping(rec_dir: Path, gaze: pd.DataFrame, per_reference: dict[str, pd
                   ref_widths: dict[str, int]) -> dict[str, Any]:
     """Score a mapping against a synthetic recording's truth: AOI F1 over confident samples,
     position errors on each reference (share of its width), and the located share of the
-    samples in view."""
+    samples in view; of the references in ``ref_widths`` only (those mapped: gaze on any
+    other counts as on none)."""
     truth = pd.read_csv(rec_dir / "truth" / "gaze.csv", keep_default_na=False)
     t_ref_x = pd.to_numeric(truth["ref_x"], errors="coerce").to_numpy()
     t_ref_y = pd.to_numeric(truth["ref_y"], errors="coerce").to_numpy()
     frames = pd.read_csv(rec_dir / "truth" / "frames.csv")
     conf_ok = gaze["confidence"].to_numpy() >= 0.6
     t_aoi = truth["aoi"].to_numpy().astype(str)
+    t_aoi = np.where(np.isin(t_aoi, list(ref_widths)), t_aoi, "")
     pred = text(gaze["aoi"]).to_numpy()
     out: dict[str, Any] = _f1(pred[conf_ok], t_aoi[conf_ok])
     errs, times, on_total, located, fv_num, fv_den = [], [], 0, 0, 0, 0
