@@ -95,6 +95,7 @@ class Job:
         self.decode_s = 0.0  # time spent waiting for decoded frames, summed over threads
         self.busy_s = 0.0  # time spent computing chunks, summed over threads
         self.workers = config.workers or min(4, os.cpu_count() or 1)
+        self.chunk = config.tracker.chunk_size(rec.frame_count)  # frames a chunk
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._done = self._total = 0  # frames done and to do (progress)
         self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
@@ -120,7 +121,7 @@ class Job:
 
     def _run(self, f0: int, f1: int) -> Section:
         """:meth:`run` within the limits it sets."""
-        size = self.cfg.tracker.chunk_size(self.rec.frame_count)
+        size = self.chunk
         names = [r.reference.name for r in self.prepared]
         first, last = f0 // size, (f1 - 1) // size
         c_start, c_stop = self._span(first)[0], self._span(last)[1]
@@ -213,8 +214,7 @@ class Job:
 
     def _span(self, c: int) -> tuple[int, int]:
         """First and stop frame of chunk ``c``."""
-        size = self.cfg.tracker.chunk_size(self.rec.frame_count)
-        return c * size, min((c + 1) * size, self.rec.frame_count)
+        return c * self.chunk, min((c + 1) * self.chunk, self.rec.frame_count)
 
     def _report(self, frames: int) -> None:
         """Count ``frames`` more as done and tell the progress callback (from any thread;
