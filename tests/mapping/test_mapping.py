@@ -150,14 +150,24 @@ def test_section_restricts_the_job(small):
     assert len(res.homographies[refs[0].name]) == 30
 
 
-def test_cache_makes_a_second_run_reuse_results(small, tmp_path):
+def test_cache_makes_a_second_run_reuse_results(small, tmp_path, monkeypatch):
+    """A second run with other AOIs reads every chunk from the cache and computes no
+    reference's features (but for one followed on into the next chunk, none here)."""
+    from gazemap.mapping import jobs
+
     rec = open_recording(small)
     refs = _refs(small)
+    prepared: list[str] = []
+    prepare = jobs.prepare_reference
+    monkeypatch.setattr(jobs, "prepare_reference", lambda r, c: prepared.append(r.name) or prepare(r, c))
     first = map_recording(rec, refs, cache_dir=tmp_path)
+    assert sorted(prepared) == sorted(r.name for r in refs)
+    prepared.clear()
     aoi = AOI("left half", refs[0].name, [[0, 0], [refs[0].size[0] / 2, 0],
                                            [refs[0].size[0] / 2, refs[0].size[1]], [0, refs[0].size[1]]])
     second = map_recording(rec, refs, [aoi], cache_dir=tmp_path)
     assert first.run["chunks_from_cache"] == 0 and second.run["chunks_from_cache"] == 2  # its two halves
+    assert prepared == [] and second.run["timings"]["reference_features_s"] == 0.0
     for r in refs:
         pd.testing.assert_frame_equal(first.homographies[r.name], second.homographies[r.name])
     assert set(second.gaze["aoi"].fillna("")) <= {"", "left half"}

@@ -17,7 +17,6 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..recording import Recording, check_clock
 from ..references import Reference, load_reference
-from ..tracking.prepared import prepare_reference
 from .aoi import AOI, whole_image_aoi
 from .assemble import assemble, complete
 from .config import MapConfig
@@ -60,12 +59,10 @@ def map_recording(
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     p = recording.camera.undistorted_camera_matrix(config.balance)
-    prepared = [prepare_reference(r, config.tracker) for r in loaded]
-    timings["reference_features_s"] = time.perf_counter() - t_start
-    t = time.perf_counter()
-    job = Job(recording, prepared, p, config, cache_dir, progress, cancel)
+    job = Job(recording, loaded, p, config, cache_dir, progress, cancel)
     done = job.run(f0, f1)
-    stage = time.perf_counter() - t
+    timings["reference_features_s"] = job.prepare_s  # before the threads, where any are computed
+    stage = time.perf_counter() - t_start - job.prepare_s
     share = min(1.0, job.decode_s / job.busy_s) if job.busy_s > 0 else 0.0
     timings["decode_s"] = stage * share  # the stage's wall time, split as the threads spent it
     timings["registration_s"] = stage - timings["decode_s"]
@@ -100,7 +97,6 @@ def register_chunks(recording: Recording, references: Sequence[Reference | str |
     check_clock(recording)
     config = replace(config, tracker=config.tracker.settled(keyframe=False))
     loaded = [r if isinstance(r, Reference) else load_reference(r) for r in references]
-    prepared = [prepare_reference(r, config.tracker) for r in loaded]
     p = recording.camera.undistorted_camera_matrix(config.balance)
-    job = Job(recording, prepared, p, config, Path(cache_dir), progress, cancel)
+    job = Job(recording, loaded, p, config, Path(cache_dir), progress, cancel)
     return job.precompute(chunks)

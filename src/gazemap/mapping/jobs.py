@@ -31,7 +31,7 @@ from ..geometry import apply
 from ..lattice import RawLattice
 from ..recording import Recording
 from ..references import Reference
-from ..tracking.anchor import LOST, TRACKED, AnchorTracker, ChunkResult, PreparedReference
+from ..tracking.anchor import LOST, TRACKED, AnchorTracker, ChunkResult, PreparedReference, prepare_reference
 from ..tracking.state import FrameGaze
 from ..video import VideoReader, nearest
 from .cache import ChunkCache, digest, fingerprint_file
@@ -86,11 +86,15 @@ class Section(NamedTuple):
 class Job:
     """One mapping's registration of a section: its chunks read from the cache or computed by
     worker threads, each decoding its own runs of consecutive chunks, with progress,
-    cancelling, and the occlusion scores of the gaze on each frame."""
-    def __init__(self, rec: Recording, prepared: list, p: Array, config: MapConfig,
+    cancelling, and the occlusion scores of the gaze on each frame.  A reference's features
+    (:func:`~gazemap.tracking.prepared.prepare_reference`) are computed only where it is
+    registered or followed on, not where the cache holds all its chunks."""
+    def __init__(self, rec: Recording, references: Sequence[Reference], p: Array, config: MapConfig,
                  cache_dir: Path | None, progress: Progress | None,
                  cancel: Callable[[], bool] | None):
-        self.rec, self.prepared, self.p, self.cfg = rec, prepared, p, config
+        self.rec, self.refs, self.p, self.cfg = rec, list(references), p, config
+        self.prepare_s = 0.0  # time spent computing the references' features
+        self._prepared: dict[str, PreparedReference] = {}
         self.progress, self.cancel = progress, cancel
         self.decode_s = 0.0  # time spent waiting for decoded frames, summed over threads
         self.busy_s = 0.0  # time spent computing chunks, summed over threads
@@ -98,7 +102,7 @@ class Job:
         self.chunk = config.tracker.chunk_size(rec.frame_count)  # frames a chunk
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._done = self._total = 0  # frames done and to do (progress)
-        self.pyramids = {r.reference.name: ReferencePyramid(r.reference.gray) for r in prepared}
+        self.pyramids = {r.name: ReferencePyramid(r.gray) for r in self.refs}
         self.lattice = RawLattice(rec.camera, p)  # shared by the job's trackers
         g = rec.gaze
         self.gaze_und = rec.camera.undistorted_from_raw(g.xy, p)
@@ -106,7 +110,7 @@ class Job:
         order = np.where(self.near < 0, np.iinfo(np.int64).max, self.near)
         self.lo = np.searchsorted(order, np.arange(rec.frame_count), side="left")
         self.hi = np.searchsorted(order, np.arange(rec.frame_count), side="right")
-        keys = cache_keys(rec, [r.reference for r in prepared], config)
+        keys = cache_keys(rec, self.refs, config)
         self.caches = {n: ChunkCache(cache_dir, key) for n, key in keys.items()}
 
     def run(self, f0: int, f1: int) -> Section:
@@ -122,7 +126,7 @@ class Job:
     def _run(self, f0: int, f1: int) -> Section:
         """:meth:`run` within the limits it sets."""
         size = self.chunk
-        names = [r.reference.name for r in self.prepared]
+        names = [r.name for r in self.refs]
         first, last = f0 // size, (f1 - 1) // size
         c_start, c_stop = self._span(first)[0], self._span(last)[1]
         chunks = {c: {n: self.caches[n].load(c) for n in names} for c in range(first, last + 1)}
@@ -132,6 +136,7 @@ class Job:
         self._done, self._total = 0, c_stop - c_start
         if cached:
             self._report(sum(stop - a for a, stop in (self._span(c) for c in chunks if c not in todo)))
+        self._prepare([r for r in self.refs if any(chunks[c][r.name] is None for c in todo)])
         threaded = self.workers > 1
         runs = _runs(todo, 2 * self.workers if threaded else 1)
         if threaded and len(runs) > 1:
@@ -161,12 +166,13 @@ class Job:
     def precompute(self, numbers: Sequence[int]) -> int:
         """Compute the chunks ``numbers`` not in the cache yet and cache them; the number
         of chunk-reference pairs computed."""
-        names = [r.reference.name for r in self.prepared]
+        names = [r.name for r in self.refs]
         chunks = {c: {n: self.caches[n].load(c) for n in names} for c in sorted(set(numbers))}
         todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
         missing = sum(d is None for data in chunks.values() for d in data.values())
         self._done, self._total = 0, sum(b - a for a, b in map(self._span, todo))
         with threadpool_limits(1, user_api="blas"):
+            self._prepare([r for r in self.refs if any(chunks[c][r.name] is None for c in todo)])
             for run in _runs(todo, 1):
                 self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
         return missing
@@ -200,7 +206,7 @@ class Job:
             kept: list[tuple[int, NDArray[np.uint8]]] = []
             for c in run:
                 a, b = self._span(c)
-                missing = [r for r in self.prepared if chunks[c][r.reference.name] is None]
+                missing = [self._prepared[r.name] for r in self.refs if chunks[c][r.name] is None]
                 extra = min(ahead, n_frames - b)
                 tail: list[tuple[int, NDArray[np.uint8]]] = []
                 frames = _with_tail(kept, itertools.islice(gen, b - a + extra - len(kept)), b, tail)
@@ -211,6 +217,15 @@ class Job:
                     chunks[c][n] = arrays
         with self._lock:
             self.busy_s += time.perf_counter() - t
+
+    def _prepare(self, refs: Sequence[Reference]) -> list[PreparedReference]:
+        """The features of ``refs``, each computed once, before the job's threads need them."""
+        for r in refs:
+            if r.name not in self._prepared:
+                t = time.perf_counter()
+                self._prepared[r.name] = prepare_reference(r, self.cfg.tracker)
+                self.prepare_s += time.perf_counter() - t
+        return [self._prepared[r.name] for r in refs]
 
     def _span(self, c: int) -> tuple[int, int]:
         """First and stop frame of chunk ``c``."""
@@ -231,10 +246,11 @@ class Job:
         into the frames of the chunk where its fresh search missed it (before ``stop``).
         Chunks stay independent (and cached) as they are; this joins them after."""
         k = b - c_start
-        for ref in self.prepared:
-            n = ref.reference.name
+        for r in self.refs:
+            n = r.name
             if st[n][k - 1] == LOST or st[n][k] != LOST:
                 continue
+            ref = self._prepare([r])[0]
             located = np.nonzero(st[n][k:stop - c_start])[0]
             end = b + (int(located[0]) if located.size else stop - b)
             tracker = AnchorTracker(self.rec.camera, self.p, [ref], self.cfg.tracker, self.lattice)
