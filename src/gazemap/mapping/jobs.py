@@ -136,7 +136,7 @@ class Job:
         self._done, self._total = 0, c_stop - c_start
         if cached:
             self._report(sum(stop - a for a, stop in (self._span(c) for c in chunks if c not in todo)))
-        self._prepare([r for r in self.refs if any(chunks[c][r.name] is None for c in todo)])
+        self._prepare_missing(chunks, todo)
         threaded = self.workers > 1
         runs = _runs(todo, 2 * self.workers if threaded else 1)
         if threaded and len(runs) > 1:
@@ -172,7 +172,7 @@ class Job:
         missing = sum(d is None for data in chunks.values() for d in data.values())
         self._done, self._total = 0, sum(b - a for a, b in map(self._span, todo))
         with threadpool_limits(1, user_api="blas"):
-            self._prepare([r for r in self.refs if any(chunks[c][r.name] is None for c in todo)])
+            self._prepare_missing(chunks, todo)
             for run in _runs(todo, 1):
                 self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
         return missing
@@ -217,6 +217,10 @@ class Job:
                     chunks[c][n] = arrays
         with self._lock:
             self.busy_s += time.perf_counter() - t
+
+    def _prepare_missing(self, chunks: dict[int, dict[str, Any]], todo: list[int]) -> None:
+        """:meth:`_prepare` the references that a chunk of ``todo`` lacks."""
+        self._prepare([r for r in self.refs if any(chunks[c][r.name] is None for c in todo)])
 
     def _prepare(self, refs: Sequence[Reference]) -> list[PreparedReference]:
         """The features of ``refs``, each computed once, before the job's threads need them."""
