@@ -94,6 +94,31 @@ def test_lattice_gives_each_node_its_undistorted_pixel(cam):
     assert len(calls) == asked
 
 
+@pytest.mark.parametrize("cam", [THESIS_CAMERA, NEON])
+def test_lattice_undistorts_points_within_its_tolerance_and_exactly_where_the_lens_bends_fast(cam):
+    """Points anywhere on the frame come back within the tolerance asked for of what
+    undistorting them gives (interpolated between the lattice's nodes, where a cell's
+    centre says that holds); points off the frame, and those on the cells of the Neon's
+    corners, where interpolation errs by over half a pixel, exactly."""
+    p = cam.undistorted_camera_matrix()
+    lattice = RawLattice(cam, p)
+    rng = np.random.default_rng(5)
+    corners = [[60.3, 40.6], [cam.width - 29.7, cam.height - 19.4]]
+    off = [[-5.0, 40.0], [cam.width + 9.0, 80.0]]
+    pts = np.vstack([rng.uniform([0, 0], [cam.width, cam.height], (20000, 2)), corners, off])
+    want = cam.undistorted_from_raw(pts, p)
+    got = lattice.at(pts, 0.05)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    ok = np.isfinite(want).all(axis=1)
+    assert np.hypot(*(got[ok] - want[ok]).T).max() <= 0.05 * 1.05  # the centre's test, not a bound
+    np.testing.assert_array_equal(got[-2:], want[-2:])  # off the frame
+    loose = lattice.at(pts, np.inf)  # every point interpolated
+    err = np.hypot(*(loose[-4:-2] - want[-4:-2]).T)
+    if cam is NEON:
+        assert err.min() > 0.5  # px: interpolation fails there ...
+        np.testing.assert_array_equal(got[-4:-2], want[-4:-2])  # ... so those are exact
+
+
 def test_fisheye_rays_beyond_the_model_range_are_nan():
     theta_max = THESIS_CAMERA._fisheye_theta_max()
     inside = np.array([[np.sin(theta_max - 0.01), 0, np.cos(theta_max - 0.01)]])

@@ -655,7 +655,7 @@ def test_occlusion_check_is_given_the_views_motion_into_each_frame(small, monkey
     motions: list[np.ndarray] = []
 
     def spy(*args, **kw):
-        motions.append(np.asarray(args[7] if len(args) > 7 else kw["motion"]))
+        motions.append(np.asarray(args[6] if len(args) > 6 else kw["motion"]))
         return patch_scores(*args, **kw)
 
     patch_scores = jobs.patch_scores

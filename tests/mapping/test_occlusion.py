@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from gazemap.camera import CameraModel
+from gazemap.lattice import RawLattice
 from gazemap.mapping.levels import level_fit
 from gazemap.mapping.occlusion import (
     OcclusionConfig,
@@ -38,8 +39,8 @@ def test_small_thing_in_front_of_the_gaze_point_is_caught_by_the_inner_patch(inn
     camera = CameraModel.ideal(1280, 720)
     config = OcclusionConfig(inner_share=inner_share, inner_shift_px=inner_shift_px)
     gaze = np.array([[600.0, 350.0], [500.0, 300.0]])
-    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
-                     camera.undistorted_camera_matrix(), gaze, config)
+    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, RawLattice(camera,
+                     camera.undistorted_camera_matrix()), gaze, config)
     assert (s[0] < config.threshold) == (inner_share > 0)
     assert s[0] == pytest.approx(score, abs=0.01)
     assert s[1] == pytest.approx(1.0, abs=1e-4)
@@ -64,8 +65,8 @@ def test_picture_seen_through_a_gap_in_something_in_front_is_seen(gap, inner_tru
     gray[350 - h:350 + h, 600 - h:600 + h] = seen
     camera = CameraModel.ideal(1280, 720)
     config = OcclusionConfig(inner_trusted=inner_trusted, least_share=least_share)
-    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
-                     camera.undistorted_camera_matrix(), np.array([[600.0, 350.0]]), config)
+    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, RawLattice(camera,
+                     camera.undistorted_camera_matrix()), np.array([[600.0, 350.0]]), config)
     assert s[0] == pytest.approx(score, abs=0.01)
 
 
@@ -82,7 +83,7 @@ def test_slightly_misregistered_picture_is_not_taken_for_something_in_front(inne
     gaze = np.column_stack([rng.uniform(350, 850, 200), rng.uniform(200, 500, 200)])
     camera = CameraModel.ideal(1280, 720)
     config = OcclusionConfig(inner_share=inner_share, inner_shift_px=inner_shift_px)
-    s = patch_scores(gray, ReferencePyramid(ref), off, camera, camera.undistorted_camera_matrix(),
+    s = patch_scores(gray, ReferencePyramid(ref), off, RawLattice(camera, camera.undistorted_camera_matrix()),
                      gaze, config)
     assert int(np.sum(s < config.threshold)) == hidden
 
@@ -101,7 +102,8 @@ def test_gaze_beside_the_outline_of_something_in_front_is_put_on_its_side():
     camera = CameraModel.ideal(1280, 720)
     gaze = np.array([[596.0, 350.0], [600.0, 350.0], [604.0, 350.0], [606.0, 350.0], [608.0, 350.0],
                      [500.0, 300.0]])
-    args = (gray, ReferencePyramid(ref), ref_from_frame, camera, camera.undistorted_camera_matrix(), gaze)
+    lattice = RawLattice(camera, camera.undistorted_camera_matrix())
+    args = (gray, ReferencePyramid(ref), ref_from_frame, lattice, gaze)
     whole = patch_scores(*args, OcclusionConfig(edge_below=-1.0, inner_trusted=2.0))
     split = patch_scores(*args, OcclusionConfig())
     assert whole[:5] == pytest.approx([0.861, 0.781, 0.685, 0.648, 0.584], abs=0.01)
@@ -154,8 +156,8 @@ def test_picture_seen_through_motion_blur_is_scored_against_the_smeared_referenc
     gray, ref_from_frame = _seen(ref)
     camera = CameraModel.ideal(1280, 720)
     gaze = np.array([[450.0, 250.0], [600.0, 350.0], [750.0, 400.0]])
-    args = (_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, camera,
-            camera.undistorted_camera_matrix(), gaze)
+    args = (_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, RawLattice(camera,
+            camera.undistorted_camera_matrix()), gaze)
     config = OcclusionConfig()
     sharp = patch_scores(*args, config)
     assert sharp == pytest.approx([0.318, 0.316, 0.323], abs=0.01)
@@ -178,8 +180,8 @@ def test_something_smooth_in_front_stays_hidden_through_motion_blur():
     gray[:, 560:760] = np.clip(coat, 0, 255).astype(np.uint8)
     camera = CameraModel.ideal(1280, 720)
     config = OcclusionConfig()
-    s = patch_scores(_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, camera,
-                     camera.undistorted_camera_matrix(), np.array([[640.0, 300.0], [660.0, 400.0]]), config,
+    s = patch_scores(_blurred(gray, 25), ReferencePyramid(ref), ref_from_frame, RawLattice(camera,
+                     camera.undistorted_camera_matrix()), np.array([[640.0, 300.0], [660.0, 400.0]]), config,
                      motion=np.array([72.0, 0.0]))
     assert (s < config.threshold).all()
 
@@ -228,8 +230,8 @@ def test_a_flat_patch_under_another_shade_is_hidden(coat, level_ratio, hidden):
         gray[290 + 10:410 - 10, 540 + 10:660 - 10] = coat
     camera = CameraModel.ideal(1280, 720)
     config = OcclusionConfig(level_ratio=level_ratio)
-    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, camera,
-                     camera.undistorted_camera_matrix(), np.array([[600.0, 350.0], [450.0, 250.0]]), config)
+    s = patch_scores(gray, ReferencePyramid(ref), ref_from_frame, RawLattice(camera,
+                     camera.undistorted_camera_matrix()), np.array([[600.0, 350.0], [450.0, 250.0]]), config)
     assert (s[0] < config.threshold) == hidden
     assert s[1] == pytest.approx(1.0, abs=0.01)  # on the texture, beside the coat
 

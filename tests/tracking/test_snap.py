@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from gazemap.geometry import apply
-from gazemap.tracking import align, snap
+from gazemap.tracking import align, snap, view
 from gazemap.tracking.anchor import step_frame
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.points import seed_points
 from gazemap.tracking.search import FrameFeatures
 from gazemap.tracking.snap import snap_dense, snap_points
 from gazemap.tracking.state import TRACKED, RefState
-from gazemap.tracking.view import warp_reduced, warp_reference
+from gazemap.tracking.view import warp_at_points, warp_reduced, warp_reference
 
 from .scenes import (
     FOLLOWED_FRAME_FROM_REF,
@@ -24,6 +24,7 @@ from .scenes import (
     followed_chunk,
     noise_texture,
     off_px,
+    off_ref_px,
     render,
     smooth_texture,
     texture_context,
@@ -40,6 +41,26 @@ def test_tracked_homography_is_snapped_to_the_reference(texture, bound):
     snap_points(ctx, prepared, state, gray, warp_reference(ctx, prepared, state.ref_from_undistorted, gray))
     assert before > 0.4 and off_px(state, frame_from_ref) < bound  # frame px
     np.testing.assert_allclose(state.raw.reshape(-1, 2), raw, atol=1e-4)  # followed on as they were
+
+
+def test_a_picture_filling_the_view_is_snapped_on_squares_around_its_points(monkeypatch):
+    """The textured picture's drift seen four times as large (1024 px wide, past the
+    frame's bottom): the crop around it holds more pixels than squares around its 160
+    points in view would, so the snap warps the reference into those squares alone, and
+    ends where it does on the whole crop: from 0.56 frame px off to 0.049 (0.048)."""
+    q = np.array([[256.0, 256.0], [100.0, 100.0], [400.0, 100.0], [100.0, 300.0]])  # in view
+    squares: list[tuple] = []
+    monkeypatch.setattr(view, "warp_at_points", lambda *a: squares.append(a) or warp_at_points(*a))
+    off = []
+    for whole in (False, True):
+        ctx, prepared, frame_from_ref, gray, raw, state = drifted_view(noise_texture, scale=2.0)
+        state.raw, state.ref = state.raw[raw[:, 1] < 700], state.ref[raw[:, 1] < 700]
+        before = 2.0 * off_ref_px(state.ref_from_undistorted, frame_from_ref, q)  # frame px
+        crop = warp_reference(ctx, prepared, state.ref_from_undistorted, gray) if whole else None
+        snap_points(ctx, prepared, state, gray, crop)
+        off.append(2.0 * off_ref_px(state.ref_from_undistorted, frame_from_ref, q))
+    assert len(squares) == 1 and before > 0.5
+    assert off[0] < 0.06 and abs(off[0] - off[1]) < 0.005
 
 
 @pytest.mark.parametrize("noise_seed", [1, 2, 3])

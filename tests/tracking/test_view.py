@@ -10,7 +10,7 @@ from gazemap.geometry import apply
 from gazemap.references import Reference
 from gazemap.tracking.config import TrackerConfig
 from gazemap.tracking.prepared import prepare_reference
-from gazemap.tracking.view import outline_raw, raw_of, seen_raw, warp_reference
+from gazemap.tracking.view import outline_raw, raw_of, seen_raw, warp_at_points, warp_reference
 
 from .scenes import context, noise_texture
 
@@ -64,3 +64,34 @@ def test_the_crop_of_a_picture_reaching_out_of_sight_holds_all_of_it_in_view():
     assert inside[:, :40].mean() > 0.5  # the picture at the frame's left edge is in the crop
     mx, my = view.mx[inside], view.my[inside]
     assert ((mx >= 0) & (mx <= W) & (my >= 0) & (my <= H)).all()
+
+
+def test_squares_around_points_hold_what_the_whole_view_holds_there():
+    """The mosaic of squares around points (:func:`warp_at_points`) holds, at each square's
+    pixels, the frame's pixels and the reference warped in and its coordinates as the
+    crop around the whole picture (:func:`warp_reference`) has them at the same raw
+    pixels; a square reaching past the frame's edge is masked there."""
+    ctx = context(THESIS_CAMERA)
+    prepared = prepare_reference(Reference("pic", np.dstack([noise_texture(W)[:H]] * 3)), TrackerConfig())
+    frame_from_ref = np.array([[1.9, 0.1, 200.0], [-0.05, 1.4, 100.0], [0.0, 0.0, 1.0]])  # past the right
+    ref_from_und = np.linalg.inv(frame_from_ref)
+    gray = np.random.default_rng(4).integers(0, 256, (THESIS_CAMERA.height, THESIS_CAMERA.width), np.uint8)
+    full = warp_reference(ctx, prepared, ref_from_und, gray)
+    assert full is not None
+    pts = np.array([[400.3, 300.6], [620.0, 410.2], [401.0, 302.0], [900.7, 500.4], [1270.0, 300.0]])
+    view, offsets = warp_at_points(ctx, prepared, ref_from_und, gray, pts, half=24)
+    assert view.crop.shape == (2 * 49, 3 * 49)  # rows of ceil(sqrt(5)) squares
+    for k, (x, y) in enumerate(np.round(pts).astype(int)):
+        top, left = (k // 3) * 49, (k % 3) * 49
+        square = np.s_[top:top + 49, left:left + 49]
+        np.testing.assert_array_equal(offsets[k], [x - 24 - left, y - 24 - top])
+        if k == 4:  # reaches 15 px past the frame's right edge: masked there
+            assert not view.inside[square][:, -15:].any() and view.inside[square][:, :20].all()
+            continue
+        x0, y0 = full.origin
+        same = np.s_[y - 24 - y0:y + 25 - y0, x - 24 - x0:x + 25 - x0]
+        np.testing.assert_array_equal(view.crop[square], gray[y - 24:y + 25, x - 24:x + 25])
+        np.testing.assert_allclose(view.mx[square], full.mx[same], atol=1e-3)
+        np.testing.assert_allclose(view.my[square], full.my[same], atol=1e-3)
+        np.testing.assert_array_equal(view.image[square], full.image[same])
+        np.testing.assert_array_equal(view.inside[square][8:-8, 8:-8], full.inside[same][8:-8, 8:-8])

@@ -9,6 +9,7 @@ from the cache in a pool of threads and joins the chunks afterwards.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import threading
@@ -23,7 +24,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .._imaging import inside
 from ..errors import CancelledError
@@ -120,7 +121,7 @@ class Job:
         BLAS runs one thread throughout: its idle threads wait for work spinning, and
         took a core from the registration and the decoder (the whole-frame ORB match is a
         matrix product, :func:`~gazemap.tracking.features.two_nearest`; docs/decisions.md)."""
-        with threadpool_limits(1, user_api="blas"):
+        with _blas().limit(limits=1, user_api="blas"):
             return self._run(f0, f1)
 
     def _run(self, f0: int, f1: int) -> Section:
@@ -171,7 +172,7 @@ class Job:
         todo = [c for c, data in chunks.items() if any(d is None for d in data.values())]
         missing = sum(d is None for data in chunks.values() for d in data.values())
         self._done, self._total = 0, sum(b - a for a, b in map(self._span, todo))
-        with threadpool_limits(1, user_api="blas"):
+        with _blas().limit(limits=1, user_api="blas"):
             self._prepare_missing(chunks, todo)
             for run in _runs(todo, 1):
                 self._compute_run(run, chunks, 1 if self.workers == 1 else 0)
@@ -344,7 +345,7 @@ class Job:
                 continue
             on = inside(apply(h, self.gaze_und[idx]), ref.reference.size)
             if on.any():
-                s = patch_scores(gray, self.pyramids[name], h, self.rec.camera, self.p,
+                s = patch_scores(gray, self.pyramids[name], h, self.lattice,
                                  g.xy[idx[on]], self.cfg.occlusion, motion,
                                  self.cfg.tracker.blur_shares)
                 scores[name].append((idx[on], s))
@@ -362,6 +363,13 @@ def _latest(scores: list[tuple[NDArray[np.intp], Array]]) -> tuple[NDArray[np.in
     val = np.concatenate([s[1] for s in scores])
     last = len(idx) - 1 - np.unique(idx[::-1], return_index=True)[1]
     return idx[last], val[last]
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's thread pools (BLAS's among them), looked up once: each lookup walks
+    every loaded library (a few ms; twenty with OpenCV's and FFmpeg's first)."""
+    return ThreadpoolController()
 
 
 _OPENCV_LOCK = threading.Lock()

@@ -29,8 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._imaging import sample_points
-from ..camera import CameraModel
 from ..geometry import apply
+from ..lattice import RawLattice
 from ..tracking.config import TrackerConfig
 from .aoi import AOI
 from .levels import level_fit, off_level
@@ -70,6 +70,12 @@ class OcclusionConfig:
     chance (docs/decisions.md)."""
     grid: int = 15
     """Samples per patch side (count)."""
+    undistort_tol_px: float = 0.05
+    """The patches' raw pixels are undistorted by bilinear interpolation on the job's
+    lattice (:meth:`~gazemap.lattice.RawLattice.at`) where it errs by at most this, exactly
+    elsewhere (px, of the undistorted view; the patches are compared at a pyramid level
+    of the scale they are seen at, and a shift of 3 px is tried, so this is far below
+    what the scores can tell)."""
     threshold: float = 0.35
     """Correlation below which the target counts as hidden (NCC, -1..1)."""
     flat_ref_std: float = 4.0
@@ -129,7 +135,7 @@ class ReferencePyramid:
 
 
 def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undistorted: Array,
-                 camera: CameraModel, p: Array, gaze_raw: Array,
+                 lattice: RawLattice, gaze_raw: Array,
                  config: OcclusionConfig = OcclusionConfig(), motion: Array | None = None,
                  blur_shares: tuple[float, ...] = _BLUR_SHARES) -> Array:
     """Similarity (N,) of frame and reference around each raw gaze point; 1 = same.
@@ -144,18 +150,20 @@ def patch_scores(frame: NDArray[np.uint8], ref: ReferencePyramid, ref_from_undis
     threshold are taken again with the reference smeared by each of ``blur_shares`` of it
     (the exposure as a share of the frame interval: ``TrackerConfig.blur_shares``, which
     the tracker's alignments of smeared frames take too; () = never); the best of those
-    counts where it reaches ``blur_min``."""
+    counts where it reaches ``blur_min``.  ``lattice``: the camera's undistortion of raw
+    pixels into the view ``ref_from_undistorted`` starts from (the job's, shared)."""
     if len(gaze_raw) == 0:
         return np.zeros(0)
-    args = (frame.astype(np.float32), ref, ref_from_undistorted, camera, p)
-    levels = cache(lambda: level_fit(*args)) if config.level_ratio > 0 else None
+    args = (frame.astype(np.float32), ref, ref_from_undistorted, lattice, config.undistort_tol_px)
+    levels = cache(lambda: level_fit(args[0], ref, ref_from_undistorted, lattice.camera, lattice.p)) \
+        if config.level_ratio > 0 else None
     score = _scores(args, gaze_raw, config, None, levels)
     if motion is None or not (low := np.nonzero(score < config.threshold)[0]).size:
         return score
     smeared = np.full(len(low), -np.inf)
     for share in blur_shares:
         smear = share * np.asarray(motion, np.float64)
-        if np.hypot(*smear) >= config.blur_min_px * (camera.width / 1280.0):
+        if np.hypot(*smear) >= config.blur_min_px * (lattice.camera.width / 1280.0):
             smeared = np.maximum(smeared, _scores(args, gaze_raw[low], config, smear))
     score[low] = np.where(smeared >= config.blur_min, smeared, score[low])
     return score
@@ -168,9 +176,10 @@ Levels = Callable[[], "tuple[float, float, float] | None"]
 """The frame's grey levels as a function of the reference's (:func:`level_fit`), fitted
 when first asked for: only a flat reference patch needs them."""
 
-_Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, CameraModel, Array]
-"""The frame (float32), the reference's pyramid, ``ref_from_undistorted``, the camera and
-the undistorted view's camera matrix, as the scoring functions take them."""
+_Args = tuple[NDArray[np.float32], "ReferencePyramid", Array, RawLattice, float]
+"""The frame (float32), the reference's pyramid, ``ref_from_undistorted``, the lattice
+that undistorts the patches' raw pixels and its tolerance (``undistort_tol_px``), as the
+scoring functions take them."""
 
 
 def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array | None,
@@ -178,7 +187,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
     """:func:`patch_scores` without the second look through motion blur; with ``smear``
     (raw px, a vector) the reference smeared along it and no split along an outline;
     ``levels``: the frame's grey levels as a function of the reference's (:func:`level_fit`)."""
-    camera = args[3]  # args: frame, reference pyramid, ref_from_undistorted, camera, p
+    camera = args[3].camera  # args: frame, reference pyramid, ref_from_undistorted, lattice, tol
     r = config.radius_px * (camera.width / 1280.0)
     score = _scores_at(*args, gaze_raw, r, config, smear=smear, levels=levels)
     if config.inner_share > 0:
@@ -204,7 +213,7 @@ def _scores(args: _Args, gaze_raw: Array, config: OcclusionConfig, smear: Array 
 
 
 def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
-               camera: CameraModel, p: Array, gaze_raw: Array, r: float, config: OcclusionConfig,
+               lattice: RawLattice, tol: float, gaze_raw: Array, r: float, config: OcclusionConfig,
                frame_shifts: tuple[tuple[float, float], ...] = ((0.0, 0.0),),
                smear: Array | None = None, levels: Levels | None = None) -> Array:
     """Similarity (N,) of patches of half-size ``r`` frame pixels around each gaze point:
@@ -213,7 +222,7 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     reference's flat patches score -inf: smoothed flat, they tell nothing
     (:func:`_similarity`)."""
     n = len(gaze_raw)
-    raw, off, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
+    raw, off, ref_vals = _reference_patches(ref, ref_from_undistorted, lattice, tol, gaze_raw, r,
                                             config.grid, smear)
     weight = np.exp(-0.5 * (off ** 2).sum(axis=1) / (0.5 * r) ** 2)
     best = np.full(n, -np.inf)
@@ -225,8 +234,8 @@ def _scores_at(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undis
     return best
 
 
-def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camera: CameraModel,
-                       p: Array, gaze_raw: Array, r: float, grid: int,
+def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, lattice: RawLattice,
+                       tol: float, gaze_raw: Array, r: float, grid: int,
                        smear: Array | None = None) -> tuple[Array, Array, Array]:
     """Raw pixels (N * grid**2, 2) of square patches of half-size ``r`` around each gaze
     point, their offsets (grid**2, 2) and the reference's values there (N, grid**2; NaN
@@ -240,8 +249,8 @@ def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camer
     smear = np.zeros(2) if smear is None else smear
     count = min(_SMEAR_SAMPLES, int(np.ceil(np.hypot(*smear))) | 1)
     along = (np.arange(count) - (count - 1) / 2) / max(count - 1, 1)  # -0.5 .. 0.5; one: 0
-    ref_xy = np.stack([apply(ref_from_undistorted, camera.undistorted_from_raw(raw + t * smear, p))
-                       for t in along])
+    ref_xy = apply(ref_from_undistorted, lattice.at(np.concatenate([raw + t * smear for t in along]), tol))
+    ref_xy = ref_xy.reshape(len(along), len(raw), 2)
     middle = ref_xy[len(along) // 2].reshape(n, grid, grid, 2)
     step = np.linalg.norm(middle[:, :, 1:] - middle[:, :, :-1], axis=-1)
     scale = float(np.nanmedian(step)) / (g[1] - g[0]) if np.isfinite(step).any() else 1.0
@@ -250,10 +259,10 @@ def _reference_patches(ref: ReferencePyramid, ref_from_undistorted: Array, camer
 
 
 def _edge_sides(frame: NDArray[np.float32], ref: ReferencePyramid, ref_from_undistorted: Array,
-                camera: CameraModel, p: Array, gaze_raw: Array, config: OcclusionConfig) -> Array:
+                lattice: RawLattice, tol: float, gaze_raw: Array, config: OcclusionConfig) -> Array:
     """``edge_sides`` of the patches of ``edge_radius_px`` around each gaze point."""
-    r = config.edge_radius_px * (camera.width / 1280.0)
-    raw, _, ref_vals = _reference_patches(ref, ref_from_undistorted, camera, p, gaze_raw, r,
+    r = config.edge_radius_px * (lattice.camera.width / 1280.0)
+    raw, _, ref_vals = _reference_patches(ref, ref_from_undistorted, lattice, tol, gaze_raw, r,
                                           config.edge_grid)
     frame_vals = sample_points(frame, raw[:, 0], raw[:, 1], border=np.nan).reshape(len(gaze_raw), -1)
     return edge_sides(frame_vals, ref_vals, config)

@@ -30,6 +30,7 @@ class Flow:
     ``fb_max_px``), the mask of the picture in the crop and its reference coordinates."""
 
     origin: Array
+    """(N, 2): the offset from the crop's pixels to the frame's at each point."""
     start: NDArray[np.float32]
     end: NDArray[np.float32]
     held: NDArray[np.bool_]
@@ -162,12 +163,14 @@ def adopt(ctx: Context, ref: PreparedReference, s: RefState, frame_raw: Array, r
 
 def flow_from_reference(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
                         levels: int, fill: bool = False, highpass: float = 0.0,
-                        view: Warped | None = None) -> Flow | None:
+                        view: Warped | None = None, offsets: Array | None = None) -> Flow | None:
     """Lucas-Kanade from the reference, warped into the frame by ``s.ref_from_undistorted``, to the frame,
     starting at the tracked points where they are (``levels`` pyramid levels); with
     ``fill`` the frame fills the warped image outside the picture, with ``highpass``
     (px) both lose their shading (a Gaussian of that sigma subtracted); ``view``: the
-    reference warped in by ``s.ref_from_undistorted``, where already at hand."""
+    reference warped in by ``s.ref_from_undistorted``, where already at hand, with
+    ``offsets`` (N, 2) from its pixels to the raw frame's at each point where it is not
+    one crop (:func:`~gazemap.tracking.view.warp_at_points`)."""
     assert s.ref_from_undistorted is not None
     if not len(s.raw):
         return None
@@ -175,18 +178,19 @@ def flow_from_reference(ctx: Context, ref: PreparedReference, s: RefState, gray:
         view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     if view is None:
         return None
-    (x0, y0), crop, warped, inside, mx, my = view
+    origin, crop, warped, inside, mx, my = view
     warped = match_levels(warped, crop, inside > 0)
     if fill:
         warped = np.where(inside > 0, warped, crop)
     if highpass > 0:
         warped, crop = high_passed(warped, highpass), high_passed(crop, highpass)
-    p = (s.raw.reshape(-1, 2) - [x0, y0]).astype(np.float32).reshape(-1, 1, 2)
+    raw = s.raw.reshape(-1, 2)
+    off = np.broadcast_to(np.asarray(origin, np.float64), raw.shape) if offsets is None else offsets
+    p = (raw - off).astype(np.float32).reshape(-1, 1, 2)
     win = (ctx.cfg.lk_window,) * 2
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
     nxt, ok, _ = cv2.calcOpticalFlowPyrLK(warped, crop, p, p.copy(), winSize=win, maxLevel=levels,
                                           criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
     moved = np.linalg.norm((nxt - p).reshape(-1, 2), axis=1)
     held = ok.ravel().astype(bool) & (moved < ctx.cfg.fb_max_px)
-    return Flow(np.array([x0, y0], np.float64), p.reshape(-1, 2), nxt.reshape(-1, 2), held,
-                 inside, mx, my)
+    return Flow(off, p.reshape(-1, 2), nxt.reshape(-1, 2), held, inside, mx, my)

@@ -13,7 +13,7 @@ from .pixels import flattened, match_levels, reduction, ref_coords
 from .points import fit_points, flow_from_reference, seed_confirmed
 from .prepared import PreparedReference
 from .state import Array, Context, RefState
-from .view import Warped, warp_reduced, warp_reference
+from .view import Warped, warp_points, warp_reduced
 
 __all__ = ["snap_tracked", "snap_points", "snap_dense", "snap_anchor"]
 
@@ -21,16 +21,15 @@ __all__ = ["snap_tracked", "snap_points", "snap_dense", "snap_anchor"]
 def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8]) -> None:
     """Align a tracked frame to the reference itself: densely where that holds
     (:func:`snap_dense`, with ``snap_dense``, on a view of at most ``dense_max_px``
-    pixels), else by its tracked points (:func:`snap_points`, on the full view); both
-    from the reference warped in by the tracked homography, which a failed dense
-    alignment leaves as it was.  After ``dense_patience`` failed dense alignments in a
-    row, the next ``dense_rest_frames`` frames go to the points straight away."""
+    pixels), else by its tracked points (:func:`snap_points`, on that view where it was
+    not reduced, else at full resolution around the points); both from the reference
+    warped in by the tracked homography, which a failed dense alignment leaves as it
+    was.  After ``dense_patience`` failed dense alignments in a row, the next
+    ``dense_rest_frames`` frames go to the points straight away."""
     assert s.ref_from_undistorted is not None
     cfg = ctx.cfg
-    view: Warped | None
     if cfg.snap_dense and s.dense_rest > 0:
         s.dense_rest -= 1
-        view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
     elif cfg.snap_dense:
         small = warp_reduced(ctx, ref, s.ref_from_undistorted, gray, cfg.dense_max_px)
         if small is None:
@@ -41,15 +40,14 @@ def snap_tracked(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArra
         s.dense_misses += 1
         if s.dense_misses >= cfg.dense_patience:
             s.dense_rest = cfg.dense_rest_frames
-        view = small[0] if small[1] is None else warp_reference(ctx, ref, s.ref_from_undistorted, gray)
-    else:
-        view = warp_reference(ctx, ref, s.ref_from_undistorted, gray)
-    if view is not None:
-        snap_points(ctx, ref, s, gray, view)
+        if small[1] is None:
+            snap_points(ctx, ref, s, gray, small[0])
+            return
+    snap_points(ctx, ref, s, gray)
 
 
 def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray[np.uint8],
-                view: Warped) -> None:
+                view: Warped | None = None) -> None:
     """Re-estimate a tracked frame's homography from its tracked points aligned to the
     reference itself, warped into the frame by the tracked homography (one Lucas-Kanade
     level, both images high-passed so that shading across the picture does not pull
@@ -58,10 +56,23 @@ def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
     before.  Anchored on the reference in every frame, not only at registrations, so
     that tracking's error does not grow between them.  Frames filled in backwards
     (:func:`backfill`, smeared by motion) are not snapped.  ``view``: the reference
-    warped into the frame by ``s.ref_from_undistorted`` (:func:`warp_reference`)."""
+    warped into the frame by ``s.ref_from_undistorted`` (:func:`warp_reference`), else
+    warped at full resolution where the points can see it (:func:`warp_points`: squares
+    as wide as the Lucas-Kanade window, the high pass's reach and a margin)."""
     cfg = ctx.cfg
+    assert s.ref_from_undistorted is not None
+    offsets = None
+    if view is None:
+        if not len(s.raw):
+            return
+        half = cfg.lk_window // 2 + int(np.ceil(3 * cfg.snap_highpass_px)) + 2
+        pts = s.raw.reshape(-1, 2).astype(np.float64)
+        got = warp_points(ctx, ref, s.ref_from_undistorted, gray, pts, half)
+        if got is None:
+            return
+        view, offsets = got
     flow = flow_from_reference(ctx, ref, s, gray, levels=0, fill=True,
-                                     highpass=cfg.snap_highpass_px, view=view)
+                               highpass=cfg.snap_highpass_px, view=view, offsets=offsets)
     if flow is None:
         return
     hh, ww = flow.inside.shape
@@ -72,7 +83,7 @@ def snap_points(ctx: Context, ref: PreparedReference, s: RefState, gray: NDArray
     if use.sum() < cfg.min_inliers:
         return
     ref_xy = ref_coords(flow.mx, flow.my, flow.start[use])
-    est, _ = fit_points(ctx, ref, flow.end[use] + flow.origin, ref_xy, cfg.min_tracked)
+    est, _ = fit_points(ctx, ref, flow.end[use] + flow.origin[use], ref_xy, cfg.min_tracked)
     if est:
         s.ref_from_undistorted = est.h
 

@@ -17,8 +17,8 @@ from .prepared import PreparedReference
 from .state import Array, Context
 
 __all__ = ["Warped", "outline_raw", "seen_raw", "border_on", "raw_of", "region_box", "region_seen",
-           "disagreement", "crop_box", "box_around", "from_corners", "moved_by", "ref_maps", "warp_reference",
-           "warp_reduced", "validated"]
+           "disagreement", "crop_box", "box_around", "from_corners", "moved_by", "ref_maps", "ref_maps_at",
+           "warp_reference", "warp_reduced", "warp_points", "warp_at_points", "validated"]
 
 
 class Warped(NamedTuple):
@@ -165,20 +165,78 @@ def ref_maps(ctx: Context, h: Array, x0: int, y0: int, x1: int, y1: int,
     of the crop's pixels reduced to that size instead (pixel centres at the centres of
     the crop's blocks, as :func:`~gazemap.tracking.pixels.reduced` has them)."""
     step = ctx.lattice.step
-    i0, j0 = x0 // step, y0 // step
-    nx, ny = (x1 - 1) // step + 2 - i0, (y1 - 1) // step + 2 - j0
-    ref = apply(h, ctx.lattice.grid(i0, j0, nx, ny).reshape(-1, 2))
-    ref = np.nan_to_num(ref, nan=-1e4).reshape(ny, nx, 2).astype(np.float32)
     ww, hh = size if size is not None else (x1 - x0, y1 - y0)
     # reduced pixel u is crop pixel (u + 0.5) * (x1 - x0) / ww - 0.5, at lattice
     # coordinate (x0 + that) / step - i0
+    i0, j0 = x0 // step, y0 // step
     xs = (np.arange(ww, dtype=np.float64) + 0.5) * ((x1 - x0) / ww) - 0.5
     ys = (np.arange(hh, dtype=np.float64) + 0.5) * ((y1 - y0) / hh) - 0.5
     mxg, myg = np.meshgrid(((x0 + xs - i0 * step) / step).astype(np.float32),
                            ((y0 + ys - j0 * step) / step).astype(np.float32))
-    mx = cv2.remap(ref[..., 0], mxg, myg, cv2.INTER_LINEAR)
-    my = cv2.remap(ref[..., 1], mxg, myg, cv2.INTER_LINEAR)
+    return ref_maps_at(ctx, h, i0, j0, mxg, myg)
+
+
+def ref_maps_at(ctx: Context, h: Array, i0: int, j0: int, gx: NDArray[np.float32],
+                gy: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Reference pixels (maps of the shape of ``gx``) of the raw pixels at lattice
+    coordinates ``gx``, ``gy`` from node (``i0``, ``j0``) (raw px / ``lattice.step``, all
+    non-negative), interpolated from the nodes."""
+    nx, ny = int(gx.max()) + 2, int(gy.max()) + 2
+    ref = apply(h, ctx.lattice.grid(i0, j0, nx, ny).reshape(-1, 2))
+    ref = np.nan_to_num(ref, nan=-1e4).reshape(ny, nx, 2).astype(np.float32)
+    mx = cv2.remap(ref[..., 0], gx, gy, cv2.INTER_LINEAR)
+    my = cv2.remap(ref[..., 1], gx, gy, cv2.INTER_LINEAR)
     return mx, my
+
+
+def warp_points(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8], pts: Array,
+                half: int) -> tuple[Warped, Array] | None:
+    """The reference warped in by ``h`` where points ``pts`` (N, 2, raw px) can see it:
+    over the crop around it (:func:`warp_reference`), or, where that holds more pixels,
+    over squares of ``half`` px each side of each point, laid side by side in a mosaic,
+    the frame's same squares beside them (:func:`warp_at_points`), so that the cost is
+    bounded by the points, not the reference's size in view; with the offsets (N, 2)
+    from the view's pixels to the raw frame's at each point (None where too little of
+    the reference is in view)."""
+    box = _crop_around(ctx, ref, h)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    if (x1 - x0) * (y1 - y0) <= len(pts) * (2 * half + 1) ** 2:
+        full = _full_view(ctx, ref, h, gray, box)
+        return None if full is None else (full, np.broadcast_to(np.array([x0, y0], np.float64), pts.shape))
+    return warp_at_points(ctx, ref, h, gray, pts, half)
+
+
+def warp_at_points(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8], pts: Array,
+                   half: int) -> tuple[Warped, Array]:
+    """The frame's squares of ``half`` px each side of each point ``pts`` (N, 2, raw px;
+    centred on its nearest pixel), laid side by side (rows of ceil(sqrt(N))), as the
+    crop of a :class:`Warped` with the reference warped into each square by ``h``, and
+    the offsets (N, 2) from the mosaic's pixels to the raw frame's at each point.  The
+    mask is 0 where a square reaches past the frame."""
+    n, side = len(pts), 2 * half + 1
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = -(-n // cols)
+    corner = np.round(pts) - half  # each square's top left, raw px
+    corner = np.vstack([corner, np.repeat(corner[-1:], rows * cols - n, axis=0)])  # past the last: the last
+    slot = np.arange(n)
+    offsets = corner[:n] - np.column_stack([slot % cols, slot // cols]) * side
+    u = np.arange(side, dtype=np.float32)
+    grid = corner.astype(np.float32).reshape(rows, 1, cols, 1, 2)
+    rx = np.broadcast_to(grid[..., 0] + u, (rows, side, cols, side)).reshape(rows * side, cols * side)
+    ry = np.broadcast_to(grid[..., 1] + u[:, None, None], (rows, side, cols, side))
+    ry = ry.reshape(rows * side, cols * side)
+    crop = cv2.remap(gray, rx, ry, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    step = ctx.lattice.step
+    i0, j0 = int(corner[:, 0].min()) // step, int(corner[:, 1].min()) // step
+    mx, my = ref_maps_at(ctx, h, i0, j0, (rx - np.float32(i0 * step)) / np.float32(step),
+                         (ry - np.float32(j0 * step)) / np.float32(step))
+    view = _warped(ctx, ref, (0, 0), crop, mx, my, ctx.cfg.view_erode_px, 0.0)
+    assert view is not None  # no least count of pixels asked for
+    if (corner < 0).any() or (corner + side > [ctx.camera.width, ctx.camera.height]).any():
+        view.inside[(rx < 0) | (ry < 0) | (rx > ctx.camera.width - 1) | (ry > ctx.camera.height - 1)] = 0
+    return view, offsets
 
 
 def warp_reference(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8]) -> Warped | None:
