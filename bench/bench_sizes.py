@@ -3,14 +3,16 @@
 synthetic ones scored against the truth, the real ones by how far the two agree.
 
     python bench/bench_sizes.py [--clips closeup:fisheye closeup:1920x1080 closeup:neon ...
-                                 real:neon_multipart real:pupil_player_export_invisible]
+                                 real:neon_multipart keyframe:neon_multipart ...]
                                 [--seconds 10] [--seed 1] [--out bench_out/sizes]
 
 A clip is ``scene:lens`` (``fisheye``, ``pinhole``, ``neon`` 1600x1200, ``invisible``
 1088x1080, each at its own size), ``scene:WxH`` (the thesis's fisheye scaled to that
 size), either followed by ``:one`` (mapped with the one reference the gaze rests on
-most, the peer too), or ``real:NAME`` (a recording in ../shared/data mapped onto a reference photo cut
-from one of its frames, as ``bench_real.py`` cuts it).  Each synthetic clip is rendered
+most, the peer too), ``real:NAME`` (a recording in ../shared/data mapped onto a reference
+photo cut from one of its frames, as ``bench_real.py`` cuts it) or ``keyframe:NAME`` (the
+same recording in keyframe mode, onto its middle frame undistorted, the peer given that
+frame as its photo).  Each synthetic clip is rendered
 once into ``--out`` and reused.  gazemap maps with every reference of the scene and no
 cache, in a fresh process of its own; the naive peer (``bench/naive.py``) likewise.
 Prints a Markdown table; for a real recording the accuracy columns give the median and
@@ -51,16 +53,23 @@ from gazemap.mapping import map_recording, write_result
 from gazemap.references import load_reference
 from gazemap.synth.score import score_mapping
 from naive import naive_map
+from gazemap.mapping.keyframe import keyframe_aois, map_keyframe
 rec_dir, method, out, cut, only = Path({rec!r}), {method!r}, Path({out!r}), {cut!r}, {only!r}
-refs = [load_reference(p) for p in ([cut] if cut else sorted((rec_dir / "references").glob("*.png")))]
+keyframe = {keyframe!r}
+refs = [load_reference(p) for p in ([cut] if cut else sorted((rec_dir / "references").glob("*.png")))
+        ] if keyframe is None else []
 refs = [r for r in refs if not only or r.name == only]
 t = time.perf_counter()
 rec = open_recording(rec_dir)
-result = map_recording(rec, refs) if method == "gazemap" else naive_map(rec, refs)
+if keyframe is not None:
+    refs = [keyframe_aois(rec, keyframe, None)[0]]
+    result = map_keyframe(rec, keyframe) if method == "gazemap" else naive_map(rec, refs)
+else:
+    result = map_recording(rec, refs) if method == "gazemap" else naive_map(rec, refs)
 if method == "gazemap":
     write_result(result, out)
 seconds = time.perf_counter() - t
-if cut:
+if cut or keyframe is not None:
     mapped = result.gaze["status"].to_numpy() == "mapped"
     xy = result.per_reference[refs[0].name][["x", "y"]].to_numpy(dtype=float, copy=True)
     xy[~mapped] = float("nan")
@@ -91,10 +100,12 @@ def _most_gazed(rec: Path) -> str:
     return str(aoi[aoi != ""].value_counts().index[0])
 
 
-def _run(rec: Path, method: str, cut: Path | None = None, only: str = "") -> dict:
+def _run(rec: Path, method: str, cut: Path | None = None, only: str = "",
+         keyframe: int | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         code = _JOB.format(bench=str(Path(__file__).parent), rec=str(rec), method=method,
-                           out=str(Path(tmp) / "o"), cut=str(cut) if cut else "", only=only)
+                           out=str(Path(tmp) / "o"), cut=str(cut) if cut else "", only=only,
+                           keyframe=keyframe)
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(f"{method} on {rec}: {done.stderr.strip().splitlines()[-1]}")
@@ -118,13 +129,19 @@ def _row(clip: str, size: str, g: dict, n: dict | None, accuracy: tuple[str, str
 
 
 def _real(clip: str, data: Path, naive: bool, tmp: Path) -> str:
-    name = clip.split(":", 1)[1]
+    kind, name = clip.split(":", 1)
     if name not in CUTS or not (data / name).is_dir():
         return f"| {clip} | not in {data} | | | | | |"
     rec = open_recording(data / name)
-    cut = cut_reference(rec, name, tmp)
-    g = _run(data / name, "gazemap", cut)
-    n = _run(data / name, "naive", cut) if naive else None
+    if kind == "keyframe":  # the middle frame, undistorted, as the reference (bench_real.py's)
+        frame = rec.frame_count // 2
+        g = _run(data / name, "gazemap", keyframe=frame)
+        n = _run(data / name, "naive", keyframe=frame) if naive else None
+        clip = f"{clip} (frame {frame})"
+    else:
+        cut = cut_reference(rec, name, tmp)
+        g = _run(data / name, "gazemap", cut)
+        n = _run(data / name, "naive", cut) if naive else None
     agree = f"agrees with naive {_agreement(g, n)}" if n else "—"
     return _row(clip, f"{rec.size[0]}x{rec.size[1]}", g, n, (agree, "no truth"))
 
@@ -145,7 +162,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for clip in args.clips:
-            if clip.startswith("real:"):
+            if clip.startswith(("real:", "keyframe:")):
                 print(_real(clip, args.data, not args.no_naive, Path(tmp)), flush=True)
                 continue
             rec = _render(args.out, clip, args.seconds, args.seed)
