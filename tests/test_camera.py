@@ -99,7 +99,8 @@ def test_lattice_undistorts_points_within_its_tolerance_and_exactly_where_the_le
     """Points anywhere on the frame come back within the tolerance asked for of what
     undistorting them gives (interpolated between the lattice's nodes, where a cell's
     centre says that holds); points off the frame, and those on the cells of the Neon's
-    corners, where interpolation errs by over half a pixel, exactly."""
+    corners, where interpolation errs by over half a pixel, exactly.  A fisheye's points
+    are undistorted exactly: its closed form costs less than interpolating."""
     p = cam.undistorted_camera_matrix()
     lattice = RawLattice(cam, p)
     rng = np.random.default_rng(5)
@@ -110,7 +111,10 @@ def test_lattice_undistorts_points_within_its_tolerance_and_exactly_where_the_le
     got = lattice.at(pts, 0.05)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     ok = np.isfinite(want).all(axis=1)
-    assert np.hypot(*(got[ok] - want[ok]).T).max() <= 0.05 * 1.05  # the centre's test, not a bound
+    if cam.model == "fisheye":
+        np.testing.assert_array_equal(got, want)
+        return
+    assert 0 < np.hypot(*(got[ok] - want[ok]).T).max() <= 0.05 * 1.05  # the centre's test, not a bound
     np.testing.assert_array_equal(got[-2:], want[-2:])  # off the frame
     loose = lattice.at(pts, np.inf)  # every point interpolated
     err = np.hypot(*(loose[-4:-2] - want[-4:-2]).T)

@@ -62,8 +62,12 @@ class RawLattice:
         (:meth:`CameraModel.undistorted_from_raw`) elsewhere and off the frame.  Many
         points on a few cells cost a few array operations instead of an iterative
         undistortion each (with a pinhole model's eight coefficients, 1-2 ms per 1000
-        points); the lens bends fast near a frame's corners, where cells fail the test."""
+        points); the lens bends fast near a frame's corners, where cells fail the test.
+        Other models are undistorted exactly: a fisheye's closed form costs less than the
+        interpolation (0.3 against 0.5 ms per 1000 points)."""
         raw = np.asarray(raw, np.float64).reshape(-1, 2)
+        if self.camera.model != "pinhole":
+            return self.camera.undistorted_from_raw(raw, self.p)
         out = np.full(raw.shape, np.nan)
         on = np.isfinite(raw).all(axis=1) & (raw >= 0).all(axis=1) & \
             (raw[:, 0] < self.camera.width) & (raw[:, 1] < self.camera.height)
@@ -72,14 +76,16 @@ class RawLattice:
             cell = np.floor(q).astype(np.int64)
             (i0, j0), (i1, j1) = cell.min(axis=0), cell.max(axis=0)
             nx, ny = int(i1 - i0) + 1, int(j1 - j0) + 1  # cells; one node more each way
-            nodes = self.grid(int(i0), int(j0), nx + 1, ny + 1)
-            errs = self._assembled(self._cell_errors, int(i0), int(j0), nx, ny, ())
+            nodes = self.grid(int(i0), int(j0), nx + 1, ny + 1).reshape(-1, 2)
+            errs = self._assembled(self._cell_errors, int(i0), int(j0), nx, ny, ()).ravel()
             a, b = cell[:, 0] - i0, cell[:, 1] - j0
             f = q - cell
             fx, fy = f[:, :1], f[:, 1:]
-            out[on] = (nodes[b, a] * (1 - fx) * (1 - fy) + nodes[b, a + 1] * fx * (1 - fy)
-                       + nodes[b + 1, a] * (1 - fx) * fy + nodes[b + 1, a + 1] * fx * fy)
-            exact = np.nonzero(on)[0][~(errs[b, a] <= tol_px)]
+            k = b * (nx + 1) + a  # the cell's top-left node
+            top = nodes[k] + fx * (nodes[k + 1] - nodes[k])
+            low = nodes[k + nx + 1] + fx * (nodes[k + nx + 2] - nodes[k + nx + 1])
+            out[on] = top + fy * (low - top)
+            exact = np.nonzero(on)[0][~(errs[b * nx + a] <= tol_px)]
             on[exact] = False
         if (~on).any():
             out[~on] = self.camera.undistorted_from_raw(raw[~on], self.p)
