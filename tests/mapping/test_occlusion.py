@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -246,3 +248,30 @@ def test_firm_samples_are_those_at_a_share_of_the_median_located_frames_inliers(
                                   [True, True, False, True, False])  # 72 and more
     np.testing.assert_array_equal(firm_samples(["a"], chosen, inliers, status, k_near, 0, 1.0),
                                   [True, False, False, True, False])
+
+
+def test_scores_through_a_pinhole_lens_are_those_of_exact_undistortion():
+    """Through the Neon's lens (scaled to 400x300), a picture seen in the frame scores
+    the same with its patches' pixels interpolated on the lattice as with each pixel
+    undistorted exactly (a tolerance of 0 takes every one exactly), by the frame's
+    corners too; something in front scores low either way."""
+    from gazemap.synth.make import NEON_LENS
+
+    camera = NEON_LENS.scaled(400, 300)
+    p = camera.undistorted_camera_matrix()
+    ref = np.clip(cv2.GaussianBlur(np.random.default_rng(3).uniform(0, 255, (300, 400)).astype(np.float32),
+                                   (0, 0), 2.0) * 4 - 384, 0, 255).astype(np.uint8)
+    ref_from_und = np.array([[0.9, 0.05, 20.0], [-0.03, 0.95, 15.0], [0.0, 0.0, 1.0]])
+    yy, xx = np.mgrid[0:300, 0:400]
+    und = camera.undistorted_from_raw(np.column_stack([xx.ravel(), yy.ravel()]).astype(float), p)
+    at = (und @ ref_from_und[:2, :2].T + ref_from_und[:2, 2]).astype(np.float32).reshape(300, 400, 2)
+    gray = cv2.remap(ref, at[..., 0], at[..., 1], cv2.INTER_LINEAR, borderValue=(90,))
+    gray[130:170, 180:220] = 200  # something in front
+    gaze = np.array([[100.0, 80.0], [300.0, 220.0], [200.0, 150.0], [30.0, 25.0], [372.0, 280.0]])
+    config = OcclusionConfig(radius_px=80.0)  # px@1280: a patch of 25 px here
+    pyramid = ReferencePyramid(ref)
+    lattice = RawLattice(camera, p)
+    near = patch_scores(gray, pyramid, ref_from_und, lattice, gaze, config)
+    exact = patch_scores(gray, pyramid, ref_from_und, lattice, gaze, replace(config, undistort_tol_px=0.0))
+    np.testing.assert_allclose(near, exact, atol=0.005)
+    assert (near[[0, 1, 3, 4]] > 0.9).all() and near[2] < config.threshold

@@ -190,21 +190,21 @@ def ref_maps_at(ctx: Context, h: Array, i0: int, j0: int, gx: NDArray[np.float32
 
 
 def warp_points(ctx: Context, ref: PreparedReference, h: Array, gray: NDArray[np.uint8], pts: Array,
-                half: int) -> tuple[Warped, Array] | None:
+                half: int) -> tuple[Warped, Array | None] | None:
     """The reference warped in by ``h`` where points ``pts`` (N, 2, raw px) can see it:
     over the crop around it (:func:`warp_reference`), or, where that holds more pixels,
     over squares of ``half`` px each side of each point, laid side by side in a mosaic,
     the frame's same squares beside them (:func:`warp_at_points`), so that the cost is
     bounded by the points, not the reference's size in view; with the offsets (N, 2)
-    from the view's pixels to the raw frame's at each point (None where too little of
-    the reference is in view)."""
+    from the mosaic's pixels to the raw frame's at each point (None for the crop: its
+    origin is the offset; the whole None where too little of the reference is in view)."""
     box = _crop_around(ctx, ref, h)
     if box is None:
         return None
     x0, y0, x1, y1 = box
     if (x1 - x0) * (y1 - y0) <= len(pts) * (2 * half + 1) ** 2:
         full = _full_view(ctx, ref, h, gray, box)
-        return None if full is None else (full, np.broadcast_to(np.array([x0, y0], np.float64), pts.shape))
+        return None if full is None else (full, None)
     return warp_at_points(ctx, ref, h, gray, pts, half)
 
 
